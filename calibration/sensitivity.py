@@ -151,13 +151,15 @@ def _episode(T_bin_cam_fn, noise: str, seed: int, max_boxes: int) -> tuple[float
     rng = np.random.default_rng(seed + 1)
     resting = {Outcome.PLACED, Outcome.OFF_TARGET}
     vol, placed, failed = 0.0, 0, 0
+    seen = None  # the previous frame's perception (holes keep the height last seen)
     with CameraRenderer(tw.m, tw.h.camera) as cam:
         for _ in range(max_boxes):
             slot = tw.present_next()
             if tw.pick() is not None:
                 failed += 1
                 continue
-            perceived = perception(apply_noise(cam.depth(tw.d), cam.intrinsics, spec, rng)).heightmap
+            seen = perception(apply_noise(cam.depth(tw.d), cam.intrinsics, spec, rng), prior=seen)
+            perceived = seen.heightmap
             sku = tw.sku(slot)
             act, found = heuristic(torch.from_numpy(perceived)[None], torch.tensor([sku.cells]), H)
             if not bool(found[0]):

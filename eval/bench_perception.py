@@ -2,7 +2,9 @@
 
 Builds bins of env2r boxes at grid placements (CONVENTIONS.md) with a seeded random packer (or the
 shipped cell of twin.task with ``--scene cell``, boxes settled 0.5 s), renders the D435i depth, applies the noise preset, runs perception
-and compares with the exact heightmap from the box poses. Prints the share of exact cells and of cells
+and compares with the exact heightmap from the box poses. ``--scene sequence`` renders each packing box by
+box, as an episode sees it, and hands perception the previous frame (holes keep the height last seen);
+every frame of every sequence is scored. Prints the share of exact cells and of cells
 within +-1, and the milliseconds per frame of rendering, noise and perception.
 
     python -m eval.bench_perception --frames 20 --noise default --seed 0
@@ -143,9 +145,12 @@ def main(argv=None) -> int:
     ap.add_argument("--boxes", type=int, default=14, help="boxes per scene (default %(default)s)")
     ap.add_argument("--noise", default="default", help=f"preset {list(PRESETS)} or a noise JSON file")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scene", choices=("bin", "cell"), default="bin",
-                    help="bin: a bare bin under the camera; cell: the shipped cell (twin.task), boxes settled 0.5 s")
+    ap.add_argument("--scene", choices=("bin", "cell", "sequence"), default="bin",
+                    help="bin: a bare bin under the camera; cell: the shipped cell (twin.task), boxes settled 0.5 s; "
+                         "sequence: the bare bin filled box by box, perception fed the previous frame")
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
+    ap.add_argument("--opening", choices=("on", "off"), default=None,
+                    help="2x2 opening of the levels (twin.perception.open_levels); default: Perception's default")
     args = ap.parse_args(argv)
     if args.frames < 1 or args.boxes < 0:
         ap.error("--frames must be >= 1 and --boxes >= 0")
@@ -159,51 +164,68 @@ def main(argv=None) -> int:
     exact = within1 = cells = 0
     seen_cells = seen_exact = filled_cells = filled_within1 = 0
     t_render, t_noise, t_perc, worst = [], [], [], 0
+    filled_exact = frames_exact = n_frames = 0
     for f in range(args.frames):
         placed = random_packing(bs, rng, args.boxes)
-        if args.scene == "cell":
-            model, data, camera = cell_scene(bs, placed, seed=args.seed + f, settle_s=0.5)
+        # (model, data, camera, start of a sequence) per frame scored
+        if args.scene == "sequence":
+            frames = []
+            for k in range(len(placed) + 1):
+                model = bin_scene(placed[:k], bs.bin_size, rule.cell_m)
+                frames.append((model, None, "d435i", k == 0))
+        elif args.scene == "cell":
+            frames = [(*cell_scene(bs, placed, seed=args.seed + f, settle_s=0.5), True)]
         else:
-            model = bin_scene(placed, bs.bin_size, rule.cell_m)
-            data = mujoco.MjData(model)
-            mujoco.mj_forward(model, data)
-            camera = "d435i"
-        cal = calibration_from_model(model, data, camera=camera)
-        perc = Perception(cal, rule)
-        truth = true_heightmap_from_physics(model, data, rule).heightmap
-        with CameraRenderer(model, camera) as cam:
-            t0 = time.perf_counter()
-            depth = cam.depth(data)
-            t1 = time.perf_counter()
-        noisy = apply_noise(depth, cal.intrinsics, spec, rng)
-        t2 = time.perf_counter()
-        out = perc(noisy)
-        hm = out.heightmap
-        t3 = time.perf_counter()
-        t_render.append(t1 - t0)
-        t_noise.append(t2 - t1)
-        t_perc.append(t3 - t2)
-        err = np.abs(hm - truth)
-        exact += int((err == 0).sum())
-        within1 += int((err <= 1).sum())
-        cells += err.size
-        seen_cells += int((~out.filled).sum())
-        seen_exact += int((err[~out.filled] == 0).sum())
-        filled_cells += int(out.filled.sum())
-        filled_within1 += int((err[out.filled] <= 1).sum())
-        worst = max(worst, int(err.max()))
+            frames = [(bin_scene(placed, bs.bin_size, rule.cell_m), None, "d435i", True)]
+        prior = None
+        for model, data, camera, first in frames:
+            if data is None:
+                data = mujoco.MjData(model)
+                mujoco.mj_forward(model, data)
+            cal = calibration_from_model(model, data, camera=camera)
+            perc = Perception(cal, rule) if args.opening is None else Perception(cal, rule, opening=args.opening == "on")
+            truth = true_heightmap_from_physics(model, data, rule).heightmap
+            with CameraRenderer(model, camera) as cam:
+                t0 = time.perf_counter()
+                depth = cam.depth(data)
+                t1 = time.perf_counter()
+            noisy = apply_noise(depth, cal.intrinsics, spec, rng)
+            t2 = time.perf_counter()
+            out = perc(noisy, prior=None if first else prior)
+            prior = out
+            hm = out.heightmap
+            t3 = time.perf_counter()
+            t_render.append(t1 - t0)
+            t_noise.append(t2 - t1)
+            t_perc.append(t3 - t2)
+            err = np.abs(hm - truth)
+            exact += int((err == 0).sum())
+            within1 += int((err <= 1).sum())
+            cells += err.size
+            seen_cells += int((~out.filled).sum())
+            seen_exact += int((err[~out.filled] == 0).sum())
+            filled_cells += int(out.filled.sum())
+            filled_within1 += int((err[out.filled] <= 1).sum())
+            filled_exact += int((err[out.filled] == 0).sum())
+            frames_exact += int((err == 0).all())
+            n_frames += 1
+            worst = max(worst, int(err.max()))
     res = {
-        "scene": args.scene, "noise": args.noise, "frames": args.frames, "boxes": args.boxes, "seed": args.seed,
+        "scene": args.scene, "noise": args.noise, "opening": args.opening, "frames": args.frames, "boxes": args.boxes, "seed": args.seed,
         "exact_pct": 100.0 * exact / cells, "within1_pct": 100.0 * within1 / cells, "max_err_cells": worst,
         "seen_cells_pct": 100.0 * seen_cells / cells, "seen_exact_pct": 100.0 * seen_exact / max(seen_cells, 1),
         "filled_within1_pct": 100.0 * filled_within1 / max(filled_cells, 1),
+        "filled_exact_pct": 100.0 * filled_exact / max(filled_cells, 1),
+        "frames_scored": n_frames, "frames_all_exact_pct": 100.0 * frames_exact / max(n_frames, 1),
         "ms_render": 1000 * float(np.median(t_render)), "ms_noise": 1000 * float(np.median(t_noise)),
         "ms_perception": 1000 * float(np.median(t_perc)), "threads": os.cpu_count(),
     }
-    print(f"scene={args.scene} noise={args.noise} frames={args.frames} boxes/scene={args.boxes} seed={args.seed}")
+    print(f"scene={args.scene} noise={args.noise} frames={args.frames} boxes/scene={args.boxes} seed={args.seed} "
+          f"({n_frames} frames scored)")
     print(f"cells exact {res['exact_pct']:.2f} %   within +-1 {res['within1_pct']:.2f} %   max error {worst} cells")
     print(f"seen cells {res['seen_cells_pct']:.2f} % of all, exact {res['seen_exact_pct']:.2f} %;   "
-          f"filled (hidden) cells within +-1 {res['filled_within1_pct']:.2f} %")
+          f"filled (hidden) cells exact {res['filled_exact_pct']:.2f} %, within +-1 {res['filled_within1_pct']:.2f} %")
+    print(f"frames with every cell exact {res['frames_all_exact_pct']:.1f} %")
     print(f"median ms/frame: render {res['ms_render']:.1f}   noise {res['ms_noise']:.1f}   perception {res['ms_perception']:.1f}")
     if args.json:
         tmp = args.json + ".tmp"

@@ -46,6 +46,7 @@ def placements(n: int, seed: int, noise: str, log=print):
         cam = CameraRenderer(tw.m, tw.h.camera)
         perception = Perception(calibration_from_model(tw.m, tw.d, tw.h.camera), CellRule.from_box_set(tw.box_set))
         rng = np.random.default_rng(10_000 + seed + ep)
+        seen = None  # the previous frame's perception
         for _ in range(24):
             if tally.n >= n:
                 break
@@ -58,7 +59,8 @@ def placements(n: int, seed: int, noise: str, log=print):
                 tally.add(fail)
                 rows.append({"episode": ep, "sku": sku.sku, "outcome": fail.outcome.value, "detail": fail.detail})
                 continue
-            hm = perception(apply_noise(cam.depth(tw.d), cam.intrinsics, spec, rng)).heightmap
+            seen = perception(apply_noise(cam.depth(tw.d), cam.intrinsics, spec, rng), prior=seen)
+            hm = seen.heightmap
             act, found = heuristic(torch.from_numpy(hm)[None], torch.tensor([sku.cells]), H)
             if not bool(found[0]):
                 break

@@ -336,8 +336,11 @@ def kinematic_chain(tw) -> list[int]:
 
 
 def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: Recorder,
-                perception=None, bar=None) -> EpisodeResult:
-    """One episode of `policy` in a fresh twin; perception defaults to the setup's calibration."""
+                perception=None, bar=None, observer=None) -> EpisodeResult:
+    """One episode of `policy` in a fresh twin; perception defaults to the setup's calibration.
+
+    observer: called as observer(depth, perceived, twin) after every frame perceived, or None.
+    """
     from agents.engine import PackingBatch
     from agents.grid import feasibility_mask
     from twin.camera import CameraRenderer
@@ -391,9 +394,14 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
         return (f"true map: {n} feasible placements; perceived map: {int((diff > 0).sum())} cells above, "
                 f"{int((diff < 0).sum())} below the true one")
 
+    last = [None]  # the previous frame's perception: a hole keeps the height last seen there
+
     def sense():
         depth = apply_noise(cam.depth(tw.d), cam.intrinsics, setup.noise, rng)
-        return depth, perception(depth).heightmap, tw.true_heightmap(), rgb_cam.rgb(tw.d) if rgb_cam is not None else None
+        last[0] = perception(depth, prior=last[0])
+        if observer is not None:
+            observer(depth, last[0], tw)
+        return depth, last[0].heightmap, tw.true_heightmap(), rgb_cam.rgb(tw.d) if rgb_cam is not None else None
 
     # buffer (logical: waiting boxes are not simulated; the chosen one arrives at the pick station). Slot i of
     # the twin is arrival i; current / waiting slots mirror agents.engine.PackingBatch's buffer bookkeeping.

@@ -57,6 +57,7 @@ def run(box_set: str = "env2r", n: int = 5, seed: int = 0, noise: str = "default
     perception = Perception(calibration_from_model(tw.m, tw.d, tw.h.camera), rule)
     spec = load_noise(noise)
     rng = np.random.default_rng(seed + 1)
+    seen = None  # the previous frame's perception (holes keep the height last seen)
     rec = None
     if rrd:
         import rerun
@@ -74,7 +75,8 @@ def run(box_set: str = "env2r", n: int = 5, seed: int = 0, noise: str = "default
             print(f"{k:>2} {sku.sku:<10} {'-':<12} {fail.outcome.value:<11} {fail.detail}", file=out)
             continue
         depth = apply_noise(cam.depth(tw.d), cam.intrinsics, spec, rng)
-        perceived = perception(depth).heightmap
+        seen = perception(depth, prior=seen)
+        perceived = seen.heightmap
         true_hm = tw.true_heightmap()
         box = torch.tensor([sku.cells], dtype=torch.long)
         act, found = heuristic(torch.from_numpy(perceived)[None], box, H)

@@ -3,18 +3,23 @@
 Cell rule (used by both this module and ``twin.perception``):
 
 * Each cell ``(i, j)`` is split into ``sub x sub`` sub-cells. A sub-cell's height is the top surface over
-  it (here: sampled at the sub-cell centre; in perception: the highest point seen in it).
+  it (here: sampled at the sub-cell centre; in perception: the mean of the points seen in it).
 * The cell's height is the ``quantile`` (default the median) of its sub-cell heights: the surface that covers
   most of the cell. Box side faces seen in perspective, wall faces and single outliers fill at most a row of
   sub-cells and do not move it.
 * The height ``h`` in [m] becomes an integer level ``n = floor((h + below_m) / c)``, clipped to ``[0, H]``:
-  a surface reads as level ``n`` when it lies in ``[n c - below_m, n c + c - below_m)``.
-  Physical env2r boxes are 1-3 mm under their grid size, so a stack's top sits a few mm under the sum of
-  its cells: with ``below_m = 7 mm`` stacks whose shortfall adds up to under 7 mm (two or three env2r boxes)
-  read as the grid's sum of cells, the way the grid planned them, while a surface has to be 3 mm above a
-  level before it reads as the next one (depth noise on the floor and on box tops stays under that after the
-  per-cell median). A stack that falls short by more than 7 mm reads one level lower: that is where its top
-  physically is.
+  a surface reads as level ``n`` when it lies in ``[n c - below_m, n c + c - below_m)``; a surface under
+  ``floor_m`` reads as the floor (level 0).
+  Physical env2r boxes are 1-3 mm under their grid size (whole mm), so a stack's top sits ``s`` whole mm
+  under the sum of its cells: s = 1-3 for one box, 2-6 for two, 3-9 for three (7 for most three-box
+  stacks). ``below_m = 7.5 mm`` puts every boundary half-way between whole-mm surfaces: stacks with
+  s <= 7 read as the grid's sum of cells, the way the grid planned them, 0.5 mm clear of the boundary
+  where the camera is nearest and its noise smallest; a single box (s <= 3) sits 4.5-6.5 mm under the next
+  level, the margin the noisier far surfaces need. A stack short by 8 mm or more reads one level lower: that
+  is where its top physically is. ``floor_m = 5 mm`` keeps the floor's own depth noise (cell sd 1.3 mm at
+  1 m) at level 0; no box is under 48 mm, so nothing real lies between.
+  Chosen by measurement on 170 frames of twin episodes (README, "Quantisation rule"): the earlier rule
+  (below_m = 7 mm, no floor band) put the boundary exactly on the s = 7 stacks, and noise flipped them.
 """
 from __future__ import annotations
 
@@ -38,14 +43,16 @@ class CellRule:
 
     bin_cells: (W, L, H) in cells; cell_m: cell pitch in [m]; sub: sub-cells per cell side;
     quantile: of the sub-cell heights that gives the cell's height, in (0, 1);
-    below_m: a surface up to this far under a level still reads as that level, in [m].
+    below_m: a surface up to this far under a level still reads as that level, in [m];
+    floor_m: a surface lower than this over the floor reads as the floor, in [m].
     """
 
     bin_cells: tuple[int, int, int]
     cell_m: float = 0.010
     sub: int = 5
     quantile: float = 0.5
-    below_m: float = 0.007
+    below_m: float = 0.0075
+    floor_m: float = 0.005
 
     def __post_init__(self):
         if len(self.bin_cells) != 3 or min(self.bin_cells) <= 0:
@@ -54,6 +61,8 @@ class CellRule:
             raise HeightmapError(f"cell_m must be > 0 and sub >= 1, got cell_m={self.cell_m} sub={self.sub}")
         if not 0 < self.quantile < 1 or not 0 <= self.below_m < self.cell_m:
             raise HeightmapError(f"quantile must be in (0, 1) and below_m in [0, cell_m), got {self.quantile}, {self.below_m}")
+        if not 0 <= self.floor_m < self.cell_m:
+            raise HeightmapError(f"floor_m must be in [0, cell_m), got {self.floor_m}")
 
     @classmethod
     def from_box_set(cls, box_set, **kw) -> "CellRule":
@@ -68,6 +77,7 @@ class CellRule:
         """Integer levels int64 of heights in [m] (NaN -> 0)."""
         h = np.nan_to_num(np.asarray(height_m, np.float64), nan=0.0)
         n = np.floor((h + self.below_m) / self.cell_m + 1e-9)
+        n = np.where(h < self.floor_m, 0, n)
         return np.clip(n, 0, self.bin_cells[2]).astype(np.int64)
 
     def cell_heights(self, sub_heights: np.ndarray) -> np.ndarray:

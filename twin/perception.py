@@ -1,8 +1,8 @@
 """Perception: a D435i depth image -> the integer heightmap of the bin the agent sees.
 
 depth [m] -> camera-frame points (intrinsics) -> bin frame (``T_bin_cam`` from a ``boxtwin.calibration/1``
-file, or from the camera mount in the model) -> sub-cell maxima -> per-cell quantile (the rule of
-``twin.heightmap.CellRule``) -> holes filled -> integer levels.
+file, or from the camera mount in the model) -> sub-cell means -> per-cell quantile (the rule of
+``twin.heightmap.CellRule``) -> holes filled (from the previous frame where given) -> integer levels.
 
 Only the image crop that can see the bin volume is processed. The bin's inner edge is inset by
 ``inset_m`` = 2 mm: on clean depth 0.1 mm keeps the inner wall faces out of the border cells, but axial
@@ -10,11 +10,13 @@ noise moves wall-face points up to ~2 mm into the bin (sigma ~0.5 mm horizontall
 and one sub-cell row of wall heights next to a shadowed floor would otherwise read as the wall.
 Points higher than ``above_m`` over the rim (an arm over the bin) are dropped.
 
-Cells with fewer than ``min_sub`` seen sub-cells are holes. Each connected hole region takes the lowest
+Cells with fewer than ``min_sub`` seen sub-cells (default 6 of 25: more than the one row a box's vertical
+face can fill) are holes. Each connected hole region takes the lowest
 seen cell on its border: holes in a downward stereo view are shadows of a nearer, taller surface
 (perspective, or the right imager's view), so the hidden surface is taken as the low side of the step.
 That is exact for a shadowed floor or a dropout on a flat top, and low for a terrace hidden behind a
-taller stack, which no single view can see.
+taller stack, which no single view can see. Within an episode, pass the previous frame's result as
+``prior``: a hole then keeps the height last seen there.
 
 ``python -m twin.perception --default-calibration`` writes ``assets/calibration/default.json`` from the
 shipped cell's camera mount.
@@ -37,6 +39,7 @@ from twin.camera import DEPTH_CAMERA, CameraError, Intrinsics, camera_pose, site
 from twin.heightmap import BIN_SITE, CellRule
 
 SCHEMA = "boxtwin.calibration/1"
+SUB_STATS = ("mean", "max")
 DEFAULT_CALIBRATION = Path(__file__).resolve().parent.parent / "assets" / "calibration" / "default.json"
 
 
@@ -173,15 +176,21 @@ class Perception:
 
     calibration: intrinsics and T_bin_cam; rule: the cell rule shared with the true heightmap;
     inset_m: inset of the bin's inner edge in [m]; above_m: points higher than this over the rim are dropped [m];
-    min_sub: seen sub-cells a cell needs not to be a hole;
+    min_sub: seen sub-cells a cell needs not to be a hole: 6 of 25, more than one row, since a cell whose top
+        is hidden can still show one row of a box's vertical face (measured: with 3, one such cell in 99
+        clean packing frames read 46 mm low, ``eval.bench_perception --scene sequence --noise none``);
+    sub_stat: "mean" (default) or "max" of the points in a sub-cell (see ``sub_heights``);
     opening: remove isolated raised cells with a 2x2 grayscale opening of the levels (see ``open_levels``).
-        Off by default: measured on 10 env2r episodes of the shipped H2RL agent (README, "Perception
-        opening"), it raised executed SU 46.55 -> 48.32 % but let one decision through that the true grid
-        rejects, and it lowers per-cell exactness on eval.bench_perception (97.02 -> 96.45 %).
+        Off by default: on 30 env2r episodes (seed 0) of the shipped H2RL agent it changed executed SU
+        from 49.51 to 49.69 %, within noise, and let one decision through that the true grid rejects
+        (README, "Perception opening").
     """
 
-    def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 3,
-                 opening: bool = False):
+    def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 6,
+                 opening: bool = False, sub_stat: str = "mean"):
+        if sub_stat not in SUB_STATS:
+            raise CalibrationError(f"sub_stat {sub_stat!r}: choose one of {', '.join(SUB_STATS)}")
+        self.sub_stat = sub_stat
         self.cal = calibration
         self.opening = opening
         self.rule = rule
@@ -234,7 +243,15 @@ class Perception:
         return self._t + self._rays_bin[ok] * z[ok, None]
 
     def sub_heights(self, depth: np.ndarray) -> np.ndarray:
-        """Highest point per sub-cell [W*sub, L*sub] in [m], NaN where nothing was seen."""
+        """Mean (``sub_stat``) height of the points seen in each sub-cell [W*sub, L*sub] in [m], NaN where
+        nothing was seen.
+
+        The mean, not the highest point: with ~1-2 pixels per 2 mm sub-cell the maximum carried the axial
+        noise upward (+0.3 to +0.8 mm per cell on flat tops), and on 170 frames of twin episodes 0.59 % of
+        cells read a level too high against 0.10 % with the mean (``python -m eval.bench_cell_rule``). A
+        level too high is the costly error: it blocks every footprint over it under the support rule. A cell
+        that shows only a box's side face fills at most one row of sub-cells and is a hole (``min_sub``).
+        """
         W, L, _ = self.rule.bin_cells
         s, sub_m, e = self.rule.sub, self.rule.sub_m, self.inset_m
         p = self.points(depth)
@@ -242,13 +259,27 @@ class Perception:
         p = p[keep]
         ix = np.minimum((p[:, 0] / sub_m).astype(np.int64), W * s - 1)
         iy = np.minimum((p[:, 1] / sub_m).astype(np.int64), L * s - 1)
-        out = np.full(W * s * L * s, -np.inf)
-        np.maximum.at(out, ix * (L * s) + iy, p[:, 2])
-        out[np.isneginf(out)] = np.nan
+        idx = ix * (L * s) + iy
+        if self.sub_stat == "max":
+            out = np.full(W * s * L * s, -np.inf)
+            np.maximum.at(out, idx, p[:, 2])
+            out[np.isneginf(out)] = np.nan
+            return out.reshape(W * s, L * s)
+        n = np.bincount(idx, minlength=W * s * L * s)
+        total = np.bincount(idx, weights=p[:, 2], minlength=W * s * L * s)
+        out = np.full(W * s * L * s, np.nan)
+        np.divide(total, n, out=out, where=n > 0)
         return out.reshape(W * s, L * s)
 
-    def __call__(self, depth: np.ndarray) -> PerceivedHeightmap:
-        """The heightmap seen in a depth image [H, W] in [m] (0 = hole)."""
+    def __call__(self, depth: np.ndarray, prior: "PerceivedHeightmap | None" = None) -> PerceivedHeightmap:
+        """The heightmap seen in a depth image [H, W] in [m] (0 = hole).
+
+        prior: the previous frame's result in the same episode, or None. Cells seen now always take what is
+        seen. A hole takes the prior's height where there is one: in online packing a cell's height only
+        grows, and a cell hidden behind a taller stack now was seen before that stack grew, so the last height
+        seen there beats any guess from the neighbours (measured on twin episodes: 500 -> 25 wrong hidden
+        cells in 170 frames). Without a prior, holes are filled from their neighbours (``fill_holes``).
+        """
         sub = self.sub_heights(depth)
         W, L, _ = self.rule.bin_cells
         s = self.rule.sub
@@ -257,6 +288,10 @@ class Perception:
         hole = seen < self.min_sub
         h = np.where(hole, np.nan, h)
         h = fill_holes(h)
+        if prior is not None:
+            if prior.height_m.shape != h.shape:
+                raise CalibrationError(f"prior heightmap is {prior.height_m.shape}, this perception makes {h.shape}")
+            h = np.where(hole, prior.height_m, h)
         lv = self.rule.levels(h)
         if self.opening:
             lv = open_levels(lv)

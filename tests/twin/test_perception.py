@@ -84,13 +84,15 @@ def test_high_noise_is_worse_but_bounded(scene):
 
 def test_cell_rule_levels():
     lv = RULE.levels
-    # 7 mm under a level still reads it, 3 mm over reads the next
-    np.testing.assert_array_equal(lv(np.array([0.0, 0.0029, 0.0031, -0.004, 0.048, 0.0431, 0.0429, 0.106, 0.301])),
+    # 7.5 mm under a level still reads it, 2.5 mm over reads the next; under 5 mm is the floor
+    np.testing.assert_array_equal(lv(np.array([0.0, 0.0049, 0.0051, -0.004, 0.048, 0.0426, 0.0424, 0.106, 0.301])),
                                   [0, 0, 1, 0, 5, 5, 4, 11, 30])
-    # stacked R14-12-10 (97 mm, 10 cells): two fall 6 mm short and read 20; three fall 9 mm short and read 29
-    assert lv(np.array([2 * 0.097]))[0] == 20 and lv(np.array([3 * 0.097]))[0] == 29
+    # three-box stacks 7 mm short (the common ones) read the grid's sum; 8 or 9 mm short read one lower
+    np.testing.assert_array_equal(lv(np.array([0.263, 0.282, 2 * 0.097, 3 * 0.097])), [27, 28, 20, 29])
     with pytest.raises(HeightmapError, match="below_m"):
         CellRule((30, 30, 30), below_m=0.01)
+    with pytest.raises(HeightmapError, match="floor_m"):
+        CellRule((30, 30, 30), floor_m=-0.001)
 
 
 def test_true_heightmap_of_a_tilted_box():
@@ -104,8 +106,8 @@ def test_true_heightmap_of_a_tilted_box():
         x, y = (i + 0.5) * sub, (j + 0.5) * sub
         assert t.sub_m[i, j] == pytest.approx(c[2] + h[2] / np.cos(a) + np.tan(a) * (y - c[1]), abs=1e-9)
     assert t.sub_m[5, 5] == 0.0 and t.sub_m[75, 20] == 0.0  # floor beside it
-    # the cell height is the median over the cell: level of the cell centre's surface
-    assert t.heightmap[15, 15] == RULE.levels(np.array([c[2] + h[2] / np.cos(a)]))[0]
+    # the cell height is the median over the cell: level of the surface at the cell centre (y = 0.155 m)
+    assert t.heightmap[15, 15] == RULE.levels(np.array([c[2] + h[2] / np.cos(a) + np.tan(a) * 0.005]))[0]
 
 
 def test_fill_holes_takes_the_low_side():
@@ -113,6 +115,34 @@ def test_fill_holes_takes_the_low_side():
     f = fill_holes(h)
     assert not np.isnan(f).any() and np.all(f[1:3, 1:3] == 0.0)
     assert np.all(fill_holes(np.full((2, 2), np.nan)) == 0)
+
+
+def test_holes_keep_the_height_last_seen(scene):
+    """With the previous frame as prior, a hole takes the prior's height; every seen cell ignores the prior."""
+    model, data, depth, cal = scene
+    per = Perception(cal, RULE)
+    first = per(depth)
+    blind = depth.copy()
+    v0, v1, u0, u1 = per.crop
+    blind[v0 + 40 : v0 + 90, u0 + 60 : u0 + 130] = 0.0  # a dropout over part of the bin
+    alone = per(blind)
+    assert alone.filled.sum() >= 20
+    prior = type(first)(first.heightmap, first.height_m + 0.02 * alone.filled, first.filled, first.seen_fraction)
+    fused = per(blind, prior=prior)
+    hole = alone.filled
+    np.testing.assert_array_equal(fused.heightmap[hole], RULE.levels(prior.height_m)[hole])
+    np.testing.assert_array_equal(fused.heightmap[~hole], alone.heightmap[~hole])
+    with pytest.raises(CalibrationError, match="prior heightmap"):
+        per(blind, prior=type(first)(first.heightmap[:5], first.height_m[:5], first.filled[:5], 1.0))
+
+
+def test_sub_cell_statistic_choices(scene):
+    model, data, depth, cal = scene
+    truth = true_heightmap_from_physics(model, data, RULE).heightmap
+    for stat in ("mean", "max"):  # both exact on clean depth
+        np.testing.assert_array_equal(Perception(cal, RULE, sub_stat=stat)(depth).heightmap, truth)
+    with pytest.raises(CalibrationError, match="choose one of mean, max"):
+        Perception(cal, RULE, sub_stat="median")
 
 
 def test_calibration_round_trip_and_file_perception(scene, tmp_path):
