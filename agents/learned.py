@@ -136,18 +136,23 @@ def load_agent(env: str, name: str = "h2rl", checkpoint: str | os.PathLike | Non
     return LearnedAgent(ck, device, mask_mode)
 
 
-def _env_name(box_set) -> str:
-    return getattr(box_set, "name", None) or str(box_set)
+def agent_env(box_set) -> str:
+    """The env whose agents pack this box set: env1 / env2 by name, else by bin size (env2r packs Env-2 sizes
+    in Env-2's bin, so the Env-2 agents act on it), else the box set's own name."""
+    name = getattr(box_set, "name", None) or str(box_set)
+    if name in ("env1", "env2") or not hasattr(box_set, "bin_size"):
+        return name
+    return {(20, 20, 20): "env1", (30, 30, 30): "env2"}.get(tuple(box_set.bin_size), name)
 
 
 def make_learned_policy(name: str, box_set, checkpoint=None, device: str = "cpu", mask_mode: str = "env", rules: str = "literal"):
     """Policy callable `(heightmaps, boxes, mask) -> actions [B, 3]` for the eval.grid registry."""
-    return load_agent(_env_name(box_set), name, checkpoint, device, mask_mode, rules)
+    return load_agent(agent_env(box_set), name, checkpoint, device, mask_mode, rules)
 
 
 def make_critic(name: str, box_set, checkpoint=None, device: str = "cpu", rules: str = "literal"):
     """Critic callable `(heightmaps, boxes) -> values [B]` (for buffer control)."""
-    return load_agent(_env_name(box_set), name, checkpoint, device, "env", rules).value
+    return load_agent(agent_env(box_set), name, checkpoint, device, "env", rules).value
 
 
 # ---------------------------------------------------------------- greedy evaluation on the engine

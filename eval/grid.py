@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scan", default=None, help=f"override the heuristic's scan order: {', '.join(SCANS)}")
     p.add_argument("--noise-mode", default=None, help=f"override how the noisy heuristic treats a shift: {', '.join(NOISE_MODES)}")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint file instead of the shipped one")
+    p.add_argument("--lookahead", type=int, default=0, metavar="K",
+                   help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
+                        "after-state value (agents.lookahead); 0 = off")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -54,6 +57,14 @@ def run(args) -> dict:
         reading = dataclasses.replace(reading, noise_mode=args.noise_mode)
     policy = make_policy(args.policy, box_set, seed=args.seed, reading=reading, checkpoint=args.checkpoint, device=args.device,
                          rules=args.rules)
+    if args.lookahead:
+        from agents.lookahead import CriticLookahead
+        from agents.policy import LEARNED_POLICIES
+
+        if args.policy not in LEARNED_POLICIES or args.lookahead < 0:
+            raise ValueError(f"--lookahead K (K >= 1) applies to learned policies ({', '.join(LEARNED_POLICIES)}), "
+                             f"got K={args.lookahead} for {args.policy!r}")
+        policy = CriticLookahead(policy, box_set, args.lookahead, rules.support)
     from tqdm import tqdm
 
     with tqdm(total=args.episodes, desc=f"{box_set.name} {args.policy}", unit="ep", file=sys.stderr,
@@ -64,6 +75,7 @@ def run(args) -> dict:
     return {
         "env": box_set.name,
         "policy": args.policy,
+        "lookahead": args.lookahead,
         "rules": rs.name,
         "support": rules.support,
         "su_metric": rs.su_metric,
@@ -88,7 +100,8 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{out['env']} {out['policy']} [rules {out['rules']}, support {out['support']}]: "
+        look = f" + lookahead {out['lookahead']}" if out["lookahead"] else ""
+        print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, support {out['support']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "
               f"{out['episodes']} episodes, {out['boxes_mean']:.2f} boxes/episode, seed {out['seed']}, {out['wall_s']:.1f} s")
     return 0

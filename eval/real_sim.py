@@ -69,6 +69,7 @@ class Setup:
     calibration: object         # twin.perception.Calibration
     max_boxes: int
     buffer: int = 0
+    lookahead: int = 0          # learned policies: agents.lookahead.CriticLookahead over this many candidates; 0 = off
 
 
 def twin_catalogue(bs: BoxSet, clearance_mm: float = 2.0, grammage_kg_m2: float = 0.45,
@@ -103,9 +104,10 @@ def episode_sequence(setup: Setup, episode: int) -> list[int]:
 
 
 def learned_env(bs: BoxSet) -> str:
-    """The env whose shipped agent fits this bin: env2r packs Env-2 sizes in Env-2's bin."""
-    by_bin = {(20, 20, 20): "env1", (30, 30, 30): "env2"}
-    return by_bin.get(tuple(bs.bin_size), bs.name)
+    """The env whose shipped agent fits this bin (agents.learned.agent_env): env2r packs Env-2 sizes in Env-2's bin."""
+    from agents.learned import agent_env
+
+    return agent_env(bs)
 
 
 def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, device: str, cache: dict):
@@ -122,7 +124,13 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
                       f"(its mask is the {setup.ruleset.name!r} rules')", file=sys.stderr)
             agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag)
             path = checkpoint or str(learned.shipped_path(env, name, rules_tag))
-            cache[name] = (agent, {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env})
+            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env}
+            if setup.lookahead:
+                from agents.lookahead import CriticLookahead
+
+                agent = CriticLookahead(agent, setup.grid_set, setup.lookahead, setup.ruleset.rules.support)
+                info["lookahead"] = setup.lookahead
+            cache[name] = (agent, info)
         return cache[name][0]
     # rule policies keep their own seeded randomness per episode (noisy-heuristic)
     return make_policy(name, setup.grid_set, seed=setup.seed * 100_003 + episode, reading=setup.ruleset.reading)
@@ -588,7 +596,7 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-RESUME_KEYS = ("boxes", "rules", "seed", "noise", "calibration", "max_boxes", "buffer")
+RESUME_KEYS = ("boxes", "rules", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead")
 
 
 def episode_from_dict(d: dict) -> EpisodeResult:
@@ -638,6 +646,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rules", default="literal", help=f"grid rule set: {', '.join(RULESETS)} (default: %(default)s)")
     p.add_argument("--buffer", type=int, default=0, help="buffer control with k waiting boxes, 1..5 (learned policies)")
+    p.add_argument("--lookahead", type=int, default=0, metavar="K",
+                   help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
+                        "after-state value over the next box (agents.lookahead); 0 = off")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
@@ -666,6 +677,8 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--buffer must be in 0..5 (0 = no buffer), got {args.buffer}")
     if args.buffer >= args.max_boxes:
         raise RealSimError(f"--buffer {args.buffer} needs --max-boxes > {args.buffer}")
+    if getattr(args, "lookahead", 0) < 0:
+        raise RealSimError(f"--lookahead must be >= 0 (0 = off), got {args.lookahead}")
     try:
         rs = get_ruleset(args.rules)
     except ValueError as e:
@@ -685,7 +698,8 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--calibration: {e}") from None
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise RealSimError(f"--device {args.device}: CUDA is not available here; use --device cpu")
-    return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer)
+    return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
+                 getattr(args, "lookahead", 0))
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
@@ -728,6 +742,9 @@ def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
         raise RealSimError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)}")
     if len(set(names)) != len(names):
         raise RealSimError(f"--policy lists a policy twice: {' '.join(names)}")
+    if setup.lookahead and any(n not in LEARNED_POLICIES for n in names):
+        raise RealSimError(f"--lookahead {setup.lookahead}: it re-ranks a learned actor's placements; pass --policy with only "
+                           f"{' / '.join(LEARNED_POLICIES)}")
     if setup.buffer and any(n not in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--buffer {setup.buffer}: buffer control needs a learned critic; pass --policy with only "
                            f"{' / '.join(LEARNED_POLICIES)}")
@@ -764,7 +781,8 @@ def run(args) -> dict:
     doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
-           "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer, "rrd": rrd,
+           "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
+           "lookahead": setup.lookahead, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     if args.resume and not args.json:
@@ -813,7 +831,9 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"eval.real_sim: {doc['boxes']}, rules {doc['rules']} (support {doc['support']}), noise {doc['noise']}, "
-          f"seed {doc['seed']}, {doc['episodes']} episodes per policy")
+          f"seed {doc['seed']}, {doc['episodes']} episodes per policy"
+          + (f", buffer {doc['buffer']}" if doc["buffer"] else "")
+          + (f", learned policies with lookahead {doc['lookahead']}" if doc["lookahead"] else ""))
     print(format_table(doc))
     if doc["rrd"]:
         print(f"wrote {doc['rrd']} (open with: rerun {doc['rrd']})")

@@ -113,6 +113,8 @@ def test_same_seed_same_numbers(short_run, tmp_path):
     (["--sweep", "gravity"], "--sweep"),
     (["--buffer", "9"], "--buffer"),
     (["--policy", "heuristic", "--buffer", "2"], "learned critic"),
+    (["--lookahead", "-2"], "--lookahead"),
+    (["--policy", "heuristic", "--lookahead", "4"], "learned actor"),
 ])
 def test_bad_inputs_one_line_error(argv, needle, capsys):
     assert real_sim.main([*argv, "--rrd", "none", "--quiet"]) == 2
@@ -151,6 +153,17 @@ def test_buffer_control_in_the_twin(ppo_checkpoint, tmp_path):
     s, ep = doc["policies"]["ppo"], doc["episodes_detail"]["ppo"][0]
     assert ep["placements"] == 3 and ep["end"] == "max_boxes"  # 4 slots, one always waiting
     assert s["grid_su"] == pytest.approx(s["planned_su"]) and s["grid_rejected"] == 0
+
+
+def test_lookahead_in_the_twin(ppo_checkpoint, tmp_path):
+    """--lookahead 4 wraps the learned agent (agents.lookahead); with clean depth the grid plays the same decisions."""
+    js = tmp_path / "look.json"
+    assert real_sim.main(["--policy", "ppo", "--checkpoint", ppo_checkpoint, "--lookahead", "4", *SHORT, "--noise", "none",
+                          "--rrd", "none", "--json", str(js)]) == 0
+    doc = json.loads(js.read_text())
+    s = doc["policies"]["ppo"]
+    assert doc["lookahead"] == 4 and doc["agents"]["ppo"]["lookahead"] == 4
+    assert s["placements"] == 3 and s["grid_su"] == pytest.approx(s["planned_su"])
 
 
 def test_resume_continues_a_partial_json(short_run, ppo_checkpoint, tmp_path):
