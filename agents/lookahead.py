@@ -20,6 +20,9 @@ import torch
 from agents.grid import feasibility_mask, flat_to_rxy, place
 
 
+SCORES = ("critic", "fits")
+
+
 def next_boxes(box_set) -> torch.Tensor:
     """Every box the next arrival can be, int64 [S, 3] in cells, each as likely as the others."""
     if box_set.skus is not None:
@@ -32,12 +35,16 @@ class CriticLookahead:
 
     agent: an ``agents.learned.LearnedAgent`` with an actor; box_set: the catalogue the next box comes from;
     k: candidates per step (>= 1; 1 is the agent's own greedy choice); support: the rules' support ratio used to
-    judge whether a next box fits; chunk: after-state maps scored per critic call (memory bound).
+    judge whether a next box fits; score: "critic" (the expected critic value) or "fits" (the share of next boxes
+    that fit, no critic: the control that shows what the critic adds); chunk: after-state maps scored per call.
     """
 
-    def __init__(self, agent, box_set, k: int = 16, support: float = 0.9, chunk: int = 4096):
+    def __init__(self, agent, box_set, k: int = 16, support: float = 0.9, score: str = "critic", chunk: int = 4096):
         if k < 1:
             raise ValueError(f"lookahead k must be >= 1, got {k}")
+        if score not in SCORES:
+            raise ValueError(f"lookahead score {score!r}: choose one of {', '.join(SCORES)}")
+        self.score = score
         if agent.actor is None:
             raise ValueError("lookahead needs an agent with an actor (a student or ppo checkpoint), not a teacher")
         self.agent, self.k, self.support, self.chunk = agent, int(k), float(support), int(chunk)
@@ -49,7 +56,8 @@ class CriticLookahead:
         return self.agent.value(heightmaps, boxes)
 
     def expected_value(self, heightmaps: torch.Tensor) -> torch.Tensor:
-        """Mean over the next box of V(heightmap, b'), 0 where b' does not fit; [N] for heightmaps [N, W, L]."""
+        """Mean over the next box of V(heightmap, b') (score "fits": of 1), 0 where b' does not fit; [N] for
+        heightmaps [N, W, L]."""
         S = self.next.shape[0]
         if heightmaps.shape[0] == 0:
             return torch.zeros(0, device=heightmaps.device)
@@ -60,7 +68,7 @@ class CriticLookahead:
             n = hm.shape[0]
             hh = hm.repeat_interleave(S, 0)
             bb = self.next.repeat(n, 1)
-            v = self.agent.value(hh, bb).float()
+            v = self.agent.value(hh, bb).float() if self.score == "critic" else torch.ones(hh.shape[0], device=hh.device)
             fits = feasibility_mask(hh, bb, self.H, self.support).flatten(1).any(1)
             out.append(torch.where(fits, v, torch.zeros_like(v)).reshape(n, S).mean(1))
         return torch.cat(out)

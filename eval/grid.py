@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead", type=int, default=0, metavar="K",
                    help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
                         "after-state value (agents.lookahead); 0 = off")
+    p.add_argument("--lookahead-score", default="critic", choices=("critic", "fits"),
+                   help="what ranks the lookahead's candidates: the critic's expected value, or (control) the share of "
+                        "next boxes that fit")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -64,7 +67,7 @@ def run(args) -> dict:
         if args.policy not in LEARNED_POLICIES or args.lookahead < 0:
             raise ValueError(f"--lookahead K (K >= 1) applies to learned policies ({', '.join(LEARNED_POLICIES)}), "
                              f"got K={args.lookahead} for {args.policy!r}")
-        policy = CriticLookahead(policy, box_set, args.lookahead, rules.support)
+        policy = CriticLookahead(policy, box_set, args.lookahead, rules.support, score=args.lookahead_score)
     from tqdm import tqdm
 
     with tqdm(total=args.episodes, desc=f"{box_set.name} {args.policy}", unit="ep", file=sys.stderr,
@@ -76,6 +79,7 @@ def run(args) -> dict:
         "env": box_set.name,
         "policy": args.policy,
         "lookahead": args.lookahead,
+        "lookahead_score": args.lookahead_score if args.lookahead else None,
         "rules": rs.name,
         "support": rules.support,
         "su_metric": rs.su_metric,
@@ -100,7 +104,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        look = f" + lookahead {out['lookahead']}" if out["lookahead"] else ""
+        look = f" + lookahead {out['lookahead']} ({out['lookahead_score']})" if out["lookahead"] else ""
         print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, support {out['support']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "
               f"{out['episodes']} episodes, {out['boxes_mean']:.2f} boxes/episode, seed {out['seed']}, {out['wall_s']:.1f} s")

@@ -80,3 +80,16 @@ def test_bad_lookahead_settings_are_one_line_errors(agent, capsys):
         CriticLookahead(agent, ENV2R, 0)
     assert grid_cli.main(["--env", "env2r", "--policy", "heuristic", "--lookahead", "4", "--episodes", "1"]) == 2
     assert "--lookahead K (K >= 1) applies to learned policies" in capsys.readouterr().err
+
+
+def test_the_fits_control_counts_next_boxes_that_fit(agent):
+    look = CriticLookahead(agent, ENV2R, 4, 0.5, score="fits")
+    empty = torch.zeros(1, 30, 30, dtype=torch.long)
+    nearly = torch.zeros(1, 30, 30, dtype=torch.long)
+    nearly[:, :, 12:] = 30  # a 30 x 12 strip left: only boxes with a side of 12 cells fit
+    s = next_boxes(ENV2R)
+    share = float((s[:, :2] == 12).any(1).float().mean())
+    assert float(look.expected_value(empty)) == 1.0
+    assert float(look.expected_value(nearly)) == pytest.approx(share)
+    with pytest.raises(ValueError, match="choose one of critic, fits"):
+        CriticLookahead(agent, ENV2R, 4, 0.5, score="greedy")
