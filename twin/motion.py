@@ -147,10 +147,7 @@ class MotionSpec:
     descent; guard_speed: [m/s] peak speed of the guarded descent past walls and neighbours (from just
     above them to just above the support); support_tol: [m] a contact from below counts as the support
     up to this far above the planned support (a surface reads as its level up to 2.5 mm above it,
-    twin.heightmap.CellRule), higher it is an obstacle's edge; wall_gap: [m] a footprint against a bin wall
-    aims the box this much further from that wall, at most the box's slack in its cells (centred, a box
-    slid down the wall face and the friction peeled the cup off: 2 of 18 R16-16-10 placements against the
-    far wall dropped, python -m eval.bench_twin); nudge / backoff: [m] sideways shift away from an obstacle met in the descent (env2r
+    twin.heightmap.CellRule), higher it is an obstacle's edge; nudge / backoff: [m] sideways shift away from an obstacle met in the descent (env2r
     boxes have 1-3 mm of slack per side in their cells), and the lift before retrying; max_nudges: retries per placement; settle: [s] after release before
     the outcome is read;
     ik_dt: [s] IK and set-point period (set-points are interpolated linearly between IK ticks).
@@ -169,7 +166,6 @@ class MotionSpec:
     guard_speed: float = 0.15
     support_tol: float = 0.004
     nudge: float = 0.0015
-    wall_gap: float = 0.001
     backoff: float = 0.003
     max_nudges: int = 3
     settle: float = 0.3

@@ -431,15 +431,6 @@ class PackingTwin:
         off = Rz @ (pos_b - d_tcp)                      # box centre from tcp after the tool turns by delta
         yaw_place = yaw_tcp + delta
         aim = centre_plan.copy()
-        # against a wall: aim away from it by up to the box's slack in its cells (motion.wall_gap)
-        ext = (half[1], half[0]) if r == 1 else (half[0], half[1])
-        for ax, (lo, n, cells) in enumerate(((x, W, wp), (y, L, lp))):
-            slack = max(cells * c / 2 - ext[ax], 0.0)
-            step = min(s.wall_gap, slack)
-            if lo == 0 and lo + cells < n:
-                aim[ax] += step
-            elif lo + cells == n and lo > 0:
-                aim[ax] -= step
         box_target = np.array([aim[0], aim[1], z_bottom + half_z])
         tcp_place = box_target - off
         safe = max(self.wall_top(), self.stack_top()) + 2 * half_z + s.clearance
