@@ -11,8 +11,6 @@ scores the levels against the true map under the same rule.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 
@@ -113,11 +111,9 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['rule']:<58} {r['wrong_pct']:13.3f} {r['wrong_under_20_pct']:22.3f} {r['above_pct']:15.3f}")
     if args.json:
-        tmp = args.json + ".tmp"
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(tmp, "w") as fh:
-            json.dump(doc, fh, indent=2)
-        os.replace(tmp, args.json)
+        from eval.real_sim import atomic_json
+
+        atomic_json(doc, args.json)
     return 0
 
 
