@@ -103,20 +103,13 @@ def episode_sequence(setup: Setup, episode: int) -> list[int]:
     return [setup.sku_of_cells[tuple(int(v) for v in c)] for c in cells]
 
 
-def learned_env(bs: BoxSet) -> str:
-    """The env whose shipped agent fits this bin (agents.learned.agent_env): env2r packs Env-2 sizes in Env-2's bin."""
-    from agents.learned import agent_env
-
-    return agent_env(bs)
-
-
 def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, device: str, cache: dict):
     """Policy callable(batch) for one episode; learned agents are loaded once (cache) and are greedy."""
     if name in LEARNED_POLICIES:
         if name not in cache:
             from agents import learned
 
-            env = learned_env(setup.grid_set)
+            env = learned.agent_env(setup.grid_set)  # env2r packs Env-2 sizes in Env-2's bin
             rules_tag = "default" if setup.ruleset.name == "literal" else setup.ruleset.name
             if checkpoint is None and learned.resolve_shipped(env, name, rules_tag)[1]:
                 rules_tag = "default"  # no agent trained under this rule set: the literal-rules agent acts
@@ -677,7 +670,7 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--buffer must be in 0..5 (0 = no buffer), got {args.buffer}")
     if args.buffer >= args.max_boxes:
         raise RealSimError(f"--buffer {args.buffer} needs --max-boxes > {args.buffer}")
-    if getattr(args, "lookahead", 0) < 0:
+    if args.lookahead < 0:
         raise RealSimError(f"--lookahead must be >= 0 (0 = off), got {args.lookahead}")
     try:
         rs = get_ruleset(args.rules)
@@ -699,7 +692,7 @@ def make_setup(args) -> Setup:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise RealSimError(f"--device {args.device}: CUDA is not available here; use --device cpu")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
-                 getattr(args, "lookahead", 0))
+                 args.lookahead)
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
