@@ -70,6 +70,7 @@ class Setup:
     max_boxes: int
     buffer: int = 0
     lookahead: int = 0          # learned policies: agents.lookahead.CriticLookahead over this many candidates; 0 = off
+    opening: bool = False       # twin.perception.Perception(opening=...): 2x2 opening of the perceived levels
 
 
 def twin_catalogue(bs: BoxSet, clearance_mm: float = 2.0, grammage_kg_m2: float = 0.45,
@@ -360,7 +361,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     tw = PackingTwin(setup.twin_set, seed=twin_seed % (2 ** 31), max_boxes=setup.max_boxes, sequence=seq)
     rng = np.random.default_rng(noise_seed)
     rule = CellRule.from_box_set(gs)
-    perception = perception or Perception(setup.calibration, rule)
+    perception = perception or Perception(setup.calibration, rule, opening=setup.opening)
     cam = CameraRenderer(tw.m, tw.h.camera)
     rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if recorder.on else None
     # the decision batch (perceived map) and the planned replay (true grid), both on episode `episode`
@@ -589,7 +590,7 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-RESUME_KEYS = ("boxes", "rules", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead")
+RESUME_KEYS = ("boxes", "rules", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
 
 
 def episode_from_dict(d: dict) -> EpisodeResult:
@@ -643,6 +644,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
                         "after-state value over the next box (agents.lookahead); 0 = off")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
+    p.add_argument("--opening", choices=("on", "off"), default="off",
+                   help="2x2 opening of the perceived levels (twin.perception.open_levels; README: measured, off by default)")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
     p.add_argument("--max-boxes", type=int, default=DEFAULT_MAX_BOXES, help="boxes per episode at most (the twin's slot pool)")
@@ -692,7 +695,7 @@ def make_setup(args) -> Setup:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise RealSimError(f"--device {args.device}: CUDA is not available here; use --device cpu")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
-                 args.lookahead)
+                 args.lookahead, args.opening == "on")
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
@@ -775,7 +778,7 @@ def run(args) -> dict:
            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
-           "lookahead": setup.lookahead, "rrd": rrd,
+           "lookahead": setup.lookahead, "opening": setup.opening, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     if args.resume and not args.json:

@@ -73,7 +73,7 @@ def sweep(args) -> dict:
                 s = setup
                 T = setup.calibration.T_bin_cam if p[0] == "none" else perturb(setup.calibration.T_bin_cam, p[0], p[1])
                 cal = Calibration(setup.calibration.intrinsics, T)
-            per = Perception(cal, rule)
+            per = Perception(cal, rule, opening=setup.opening)
             for n in names:
                 res = []
                 for e in range(args.episodes):

@@ -166,6 +166,19 @@ def test_lookahead_in_the_twin(ppo_checkpoint, tmp_path):
     assert s["placements"] == 3 and s["grid_su"] == pytest.approx(s["planned_su"])
 
 
+def test_opening_flag_reaches_perception(tmp_path, monkeypatch):
+    """--opening on builds the episode's perception with the 2x2 opening and records it."""
+    from twin import perception as tp
+
+    seen = []
+    init = tp.Perception.__init__
+    monkeypatch.setattr(tp.Perception, "__init__", lambda self, *a, **k: (seen.append(k.get("opening")), init(self, *a, **k))[1])
+    js = tmp_path / "open.json"
+    assert real_sim.main(["--policy", "heuristic", *SHORT, "--max-boxes", "1", "--opening", "on", "--rrd", "none",
+                          "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["opening"] is True and True in seen
+
+
 def test_resume_continues_a_partial_json(short_run, ppo_checkpoint, tmp_path):
     """A run killed after the heuristic's episode resumes with the ppo episode; the numbers equal the full run."""
     doc = json.loads(json.dumps(short_run["doc"]))
