@@ -145,7 +145,9 @@ class MotionSpec:
     [m] where the touch descent starts / gives up around the planned support; press: [m] the cup is
     driven this far into the top face to seal; ramp_time: [s] speed ramp at the start of the touch
     descent; guard_speed: [m/s] peak speed of the guarded descent past walls and neighbours (from just
-    above them to just above the support); support_tol: [m] a contact from below counts as the support
+    above them to just above the support); wall_guard_speed: [m/s] the same when the footprint touches a bin
+    wall (the box then slides down the wall face, and at 0.15 m/s the friction peeled the cup off R16-16-10 in
+    2 of 24 empty-bin placements against the x = W wall, 0 of 24 at 0.05 m/s); support_tol: [m] a contact from below counts as the support
     up to this far above the planned support (a surface reads as its level up to 2.5 mm above it,
     twin.heightmap.CellRule), higher it is an obstacle's edge; nudge / backoff: [m] sideways shift away from an obstacle met in the descent (env2r
     boxes have 1-3 mm of slack per side in their cells), and the lift before retrying; max_nudges: retries per placement; settle: [s] after release before
@@ -164,6 +166,7 @@ class MotionSpec:
     press: float = 0.0005
     ramp_time: float = 0.1
     guard_speed: float = 0.15
+    wall_guard_speed: float = 0.05
     support_tol: float = 0.004
     nudge: float = 0.0015
     backoff: float = 0.003

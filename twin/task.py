@@ -450,8 +450,10 @@ class PackingTwin:
         hm = self.true_heightmap() if heightmap is None else np.asarray(heightmap)
         ring = hm[max(x - 1, 0):x + wp + 1, max(y - 1, 0):y + lp + 1]
         obstacle = o[2] + max(int(ring.max()), support_cells) * c
-        if x == 0 or y == 0 or x + wp == W or y + lp == L:
+        at_wall = x == 0 or y == 0 or x + wp == W or y + lp == L
+        if at_wall:
             obstacle = max(obstacle, self.wall_top())
+        guard_speed = s.wall_guard_speed if at_wall else s.guard_speed
         z_guard = tcp_place[2] + max(obstacle - z_bottom, 0.0) + s.touch_above
         st = ex.move((tcp_place[0], tcp_place[1], min(z_guard, safe)), yaw_place, s.vertical_speed)
         if st == MoveStatus.IK_FAILED:
@@ -461,7 +463,7 @@ class PackingTwin:
             z_end = tcp_place[2] + (s.touch_above if phase == "guarded" else -s.touch_below)
             while True:
                 if phase == "guarded":
-                    st = ex.move((tcp_place[0], tcp_place[1], z_end), yaw_place, s.guard_speed, until=self._box_touches)
+                    st = ex.move((tcp_place[0], tcp_place[1], z_end), yaw_place, guard_speed, until=self._box_touches)
                 else:
                     st = ex.move((tcp_place[0], tcp_place[1], z_end), yaw_place, until=self._box_touches,
                                  const_speed=s.touch_speed)
