@@ -18,7 +18,7 @@ Cell rule (used by both this module and ``twin.perception``):
   level, the margin the noisier far surfaces need. A stack short by 8 mm or more reads one level lower: that
   is where its top physically is. ``floor_m = 5 mm`` keeps the floor's own depth noise (cell sd 1.3 mm at
   1 m) at level 0; no box is under 48 mm, so nothing real lies between.
-  Chosen by measurement on 170 frames of twin episodes (README, "Quantisation rule"): the earlier rule
+  Chosen by measurement on 176 frames of twin episodes (``python -m eval.bench_cell_rule``): the earlier rule
   (below_m = 7 mm, no floor band) put the boundary exactly on the s = 7 stacks, and noise flipped them.
 """
 from __future__ import annotations

@@ -247,7 +247,7 @@ class Perception:
         nothing was seen.
 
         The mean, not the highest point: with ~1-2 pixels per 2 mm sub-cell the maximum carried the axial
-        noise upward (+0.3 to +0.8 mm per cell on flat tops), and on 170 frames of twin episodes 0.59 % of
+        noise upward (+0.3 to +0.8 mm per cell on flat tops), and on 176 frames of twin episodes 0.50 % of
         cells read a level too high against 0.10 % with the mean (``python -m eval.bench_cell_rule``). A
         level too high is the costly error: it blocks every footprint over it under the support rule. A cell
         that shows only a box's side face fills at most one row of sub-cells and is a hole (``min_sub``).
@@ -277,8 +277,8 @@ class Perception:
         prior: the previous frame's result in the same episode, or None. Cells seen now always take what is
         seen. A hole takes the prior's height where there is one: in online packing a cell's height only
         grows, and a cell hidden behind a taller stack now was seen before that stack grew, so the last height
-        seen there beats any guess from the neighbours (measured on twin episodes: 500 -> 25 wrong hidden
-        cells in 170 frames). Without a prior, holes are filled from their neighbours (``fill_holes``).
+        seen there beats any guess from the neighbours (``python -m eval.bench_cell_rule``: wrong cells under
+        level 20, where boxes go, 0.32 -> 0.06 %). Without a prior, holes are filled from their neighbours (``fill_holes``).
         """
         sub = self.sub_heights(depth)
         W, L, _ = self.rule.bin_cells
