@@ -15,6 +15,7 @@ import sys
 from agents.boxes import BoxSetError, load_box_set
 from agents.grid import GridRules
 from agents.heuristics import NOISE_MODES, SCANS
+from agents.lookahead import SCORES
 from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
 
 
@@ -32,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead", type=int, default=0, metavar="K",
                    help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
                         "after-state value (agents.lookahead); 0 = off")
-    p.add_argument("--lookahead-score", default="critic", choices=("critic", "fits"),
+    p.add_argument("--lookahead-score", default="critic", choices=SCORES,
                    help="what ranks the lookahead's candidates: the critic's expected value, or (control) the share of "
                         "next boxes that fit")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")

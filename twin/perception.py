@@ -287,11 +287,11 @@ class Perception:
         h = self.rule.cell_heights(sub)
         hole = seen < self.min_sub
         h = np.where(hole, np.nan, h)
-        h = fill_holes(h)
         if prior is not None:
             if prior.height_m.shape != h.shape:
                 raise CalibrationError(f"prior heightmap is {prior.height_m.shape}, this perception makes {h.shape}")
             h = np.where(hole, prior.height_m, h)
+        h = fill_holes(h)  # what no prior covers
         lv = self.rule.levels(h)
         if self.opening:
             lv = open_levels(lv)
