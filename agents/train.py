@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torchrl.modules import MaskedCategorical
 
 from agents.nets import ActorNet, CriticNet, net_config
 
@@ -51,7 +52,7 @@ class Args:
     total_steps: int = 2_000_000  # env steps (frames) to train for
     num_envs: int = 128  # batched envs per collector
     rollout_len: int = 16  # steps per env per batch: frames_per_batch = num_envs * rollout_len * num_collectors
-    epochs: int = 3  # PPO / TD epochs per batch
+    epochs: int = 2  # PPO / TD epochs per batch
     minibatch: int = 512
     lr: float = 1e-3
     gamma: float = 1.0
@@ -68,9 +69,11 @@ class Args:
     teacher: str = ""  # student: path to a teacher (or student) checkpoint whose critic initialises ours
     width: int = 32  # conv channels of both nets
     hidden: int = 128  # critic MLP width
-    bf16: bool = True  # bf16 autocast for the conv trunks (heads stay fp32)
+    arch: str = "lite"  # actor layout (agents.nets.ARCHS): lite | unet (the shipped agents' first layout)
+    features: str = "base"  # input planes of both nets (agents.nets.FEATURES): base | placement
+    bf16: bool | None = None  # bf16 autocast for the conv trunks (heads stay fp32); default: where the hardware has bf16
     channels_last: bool = True
-    threads: int = 1  # torch intra-op threads
+    threads: int = 0  # torch intra-op threads; 0: one per core
     device: str = "cpu"  # cpu | cuda
     backend: str = "direct"  # TorchRL Collector backend: direct | process | ray
     num_collectors: int = 1  # worker processes (process) or Ray actors (ray)
@@ -91,7 +94,7 @@ def parse_args(argv=None) -> Args:
         if f.name == "algo":
             continue
         flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
+        if f.type in ("bool", bool, "bool | None"):
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
         else:
             typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
@@ -125,11 +128,32 @@ def parse_args(argv=None) -> Args:
             import ray  # noqa: F401
         except ImportError:
             p.error("--backend ray needs Ray: pip install -e .[ray]")
+    from agents.nets import ARCHS, FEATURES
+
+    if args.features not in FEATURES:
+        p.error(f"--features {args.features}: choose one of {', '.join(FEATURES)}")
+    if args.arch not in ARCHS:
+        p.error(f"--arch {args.arch}: choose one of {', '.join(ARCHS)}")
+    if args.threads < 0:
+        p.error(f"--threads {args.threads}: give a count >= 1, or 0 for one per core")
+    args.threads = args.threads or os.cpu_count() or 1
+    if args.bf16 is None:
+        args.bf16 = args.device.startswith("cuda") or cpu_has_bf16()
     if args.minibatch < 1 or args.num_envs < 1 or args.rollout_len < 1:
         p.error("--minibatch, --num-envs and --rollout-len must be >= 1")
     if not args.run_dir:
         args.run_dir = f"runs/{args.algo}_{Path(args.env).stem}_s{args.seed}"
     return args
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX); elsewhere bf16 autocast is emulated and slower
+    than fp32 (measured: Env-2 forward + backward 230 vs 348 samples/s on an AVX512 CPU without it)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return any(f in flags for f in ("avx512_bf16", "amx_bf16"))
 
 
 # ---------------------------------------------------------------- env and policies
@@ -164,15 +188,27 @@ class HeuristicPolicy(nn.Module):
         return rxy_to_flat(rxy, W, L).reshape(lead)
 
 
+class PlacementCategorical(MaskedCategorical):
+    """MaskedCategorical whose entropy is computed from the softmax probabilities.
+
+    TorchRL's entropy fills masked logits with the dtype's minimum and calls exp() on them; on x86 CPUs exp() of
+    arguments under about -87 (where float32 underflows) takes a slow path, 15x slower on a [512, 1800] batch
+    (89 vs 6 ms; the distribution's forward + backward 222 vs 110 ms). Same value and gradient (to 1e-6)."""
+
+    def entropy(self):
+        p = self.probs
+        return -(p * torch.where(p > 0, self.logits, 0.0)).sum(-1)
+
+
 def build_actor(actor_net: ActorNet, action_spec):
-    from torchrl.modules import MaskedCategorical, ProbabilisticActor
+    from torchrl.modules import ProbabilisticActor
 
     module = TensorDictModule(actor_net, in_keys=["heightmap", "box"], out_keys=["logits", "feas_logits"])
     return ProbabilisticActor(
         module,
         in_keys={"logits": "logits", "mask": "action_mask"},
         out_keys=["action"],
-        distribution_class=MaskedCategorical,
+        distribution_class=PlacementCategorical,
         return_log_prob=True,
         spec=action_spec,
     )
@@ -185,8 +221,10 @@ def build_critic(critic_net: CriticNet):
 
 
 def make_nets(args: Args, bin_size):
-    actor = ActorNet(bin_size, width=args.width, channels_last=args.channels_last, bf16=args.bf16)
-    critic = CriticNet(bin_size, width=args.width, hidden=args.hidden, channels_last=args.channels_last, bf16=args.bf16)
+    actor = ActorNet(bin_size, width=args.width, channels_last=args.channels_last, bf16=args.bf16, features=args.features,
+                     arch=args.arch)
+    critic = CriticNet(bin_size, width=args.width, hidden=args.hidden, channels_last=args.channels_last, bf16=args.bf16,
+                       features=args.features)
     return actor.to(args.device), critic.to(args.device)
 
 
@@ -337,7 +375,7 @@ def train(args: Args) -> dict:
     actor_net, critic_net = make_nets(args, bin_size)
     critic = build_critic(critic_net)
 
-    state = {"step": 0, "iteration": 0, "wall_s": 0.0, "eval_su": None, "best_eval_su": None}
+    state = {"step": 0, "iteration": 0, "wall_s": 0.0, "eval_su": None, "best_eval_su": None, "stage_s": {}}
     resumed = None
     if args.resume:
         if not ckpt_path.is_file():
@@ -355,6 +393,11 @@ def train(args: Args) -> dict:
         if t_rules != {"default": "literal"}.get(args.rules, args.rules):
             raise CheckpointError(f"--teacher {args.teacher} was trained under --rules {t_rules}, this student under "
                                   f"--rules {args.rules}; train a teacher with the same --rules")
+        t_cfg = {"width": 32, "hidden": 128, "features": "base", **teacher["nets"]["critic"]}
+        ours = {"width": args.width, "hidden": args.hidden, "features": args.features}
+        if t_cfg != ours:
+            diff = ", ".join(f"--{k} {t_cfg[k]}" for k in ours if t_cfg[k] != ours[k])
+            raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {diff}")
         critic_net.load_state_dict(teacher["critic"])  # the student's critic starts as the teacher's; it keeps training
 
     probe_env = make_env(args.env, args.support, 1, args.seed, "cpu")
@@ -432,14 +475,22 @@ def train(args: Args) -> dict:
     try:
         if state["step"] >= args.total_steps:
             save()  # nothing left to train (e.g. --total-steps 0 writes the initial nets)
-        for data in collector if state["step"] < args.total_steps else ():
+        batches = iter(collector if state["step"] < args.total_steps else ())
+        while True:
+            t0 = time.perf_counter()
+            data = next(batches, None)
+            if data is None:
+                break
             data = data.to(args.device)
+            stage = {"collect": time.perf_counter() - t0}
             n = data.numel()
             sus = tracker(data)
             metrics = {}
+            t0 = time.perf_counter()
             if args.algo == "teacher":
                 with torch.no_grad():
                     td_target(data)
+                stage["advantage"] = time.perf_counter() - t0
                 flat = data.reshape(-1)
                 for _ in range(args.epochs):
                     for idx in torch.randperm(flat.numel(), device=args.device).split(args.minibatch):
@@ -458,6 +509,7 @@ def train(args: Args) -> dict:
             else:
                 with torch.no_grad():
                     adv(data)
+                stage["advantage"] = time.perf_counter() - t0
                 flat = data.reshape(-1)
                 sums = {}
                 k = 0
@@ -482,6 +534,7 @@ def train(args: Args) -> dict:
                          "explained_variance": "critic/explained_variance"}
                 metrics.update({names[key]: val / k for key, val in sums.items()})
                 collector.update_policy_weights_()
+            stage["update"] = time.perf_counter() - t0 - stage["advantage"]
 
             now = time.perf_counter()
             dt = now - t_last
@@ -495,6 +548,9 @@ def train(args: Args) -> dict:
                 metrics["train/episodes"] = len(sus)
             metrics["time/wall_s"] = state["wall_s"]
             metrics["time/steps_per_s"] = n / max(dt, 1e-9)
+            for key, val in stage.items():
+                state["stage_s"][key] = state["stage_s"].get(key, 0.0) + val
+                metrics[f"time/{key}_s"] = val
             if actor is not None and args.eval_every and state["iteration"] % args.eval_every == 0:
                 su = evaluate(actor, args, args.eval_episodes, args.eval_seed)
                 state["eval_su"] = su
