@@ -74,6 +74,12 @@ class BoxSet:
             return tuple(max(s.cells[i] for s in self.skus) for i in range(3))
         return tuple(max(c) for c in self.sides)
 
+    def min_volume(self) -> int:
+        """The smallest box volume the set can draw [cells^3]."""
+        if self.skus is not None:
+            return min(s.cells[0] * s.cells[1] * s.cells[2] for s in self.skus)
+        return min(self.sides[0]) * min(self.sides[1]) * min(self.sides[2])
+
 
 BUILTIN = ("env1", "env2", "env2r")
 

@@ -122,6 +122,13 @@ def _footprint_sums(heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tens
     xs = torch.arange(W, device=heightmaps.device)
     ys = torch.arange(L, device=heightmaps.device)
     out = []
+    if B > 1 and bool((boxes == boxes[:1]).all()):  # one box for all maps (search rollouts): 1-D gathers only
+        for r in (0, 1):
+            x1 = (xs + fp[0, r, 0]).clamp(max=W)
+            y1 = (ys + fp[0, r, 1]).clamp(max=L)
+            a, b = sat.index_select(1, x1), sat.index_select(1, xs)
+            out.append(a.index_select(2, y1) - b.index_select(2, y1) - a.index_select(2, ys) + b.index_select(2, ys))
+        return torch.stack(out, 1)
     for r in (0, 1):
         sx, sy = fp[:, r, 0], fp[:, r, 1]
         x1 = (xs[None, :] + sx[:, None]).clamp(max=W)  # [B, W]

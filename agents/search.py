@@ -1,67 +1,83 @@
-"""Beam search with oracle lookahead: a yardstick for how much SU a rule set allows at all.
+"""Offline search that sees the whole box sequence: the yardstick online packers are measured against.
 
-Unlike every policy in ``agents.policy`` it sees the whole box sequence of an episode (the stream is a
-pure function of (seed, episode, k)), keeps the ``width`` best partial packings after every box, and
-reports the best packing any branch reached. It is not an online packer; it measures the cap an
-online packer works under (issue: "a search baseline with lookahead is a fair yardstick").
+Every policy in ``agents.policy`` is online: it sees the arriving box only. This search sees every future box of
+an episode (the stream is a pure function of (seed, episode, k)), so on each episode it must do at least as well
+as any online packer run on the same sequence. It is built so that it does, episode by episode:
 
-Ranking of partial packings (all branches have placed the same boxes, so the same volume): most
-feasible placements for the next box first (one box of lookahead), then the least heightmap sum (the
-height-map-minimisation score: box volume plus the void it shadows). Identical heightmaps are kept once.
+- **Seeds.** The given online packers are run first; the heightmap after each of their placements joins the beam
+  at that depth, and each one's final packing is a candidate answer.
+- **Ranking by what a partial packing can still reach.** A partial packing is scored by completing it with fast
+  greedy rollouts (DBLF and height-map minimisation, the best of the two) on the known remaining boxes: the
+  placed volume plus what the rollout adds. Every rollout is a complete, legal packing, so its value is a packing
+  the search has found, not an estimate.
+- **Beam.** At each depth the beam's children (the best ``max_children`` placements by the height-map score, and
+  the seeds' states) are deduplicated, completed by the rollouts, and the ``width`` best kept.
+
+The answer per episode is the best complete packing seen: a seed's, a rollout's or a leaf's. It is a lower bound
+on what the rules allow for that sequence (and an upper bound on nothing); ``SearchResult.seed_su`` keeps what each
+seed packer reached, so the domination can be checked episode by episode.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
 from agents.boxes import BoxSet, load_box_set
+from agents.engine import PackingBatch
 from agents.grid import GridRules, footprint_stats_mask, footprints, place
-from agents.heuristics import _footprint_sums
+from agents.heuristics import _footprint_sums, dblf, heightmap_min
 from agents.stream import BoxStream
+
+ROLLOUTS = {"dblf": dblf, "hm-min": heightmap_min}
 
 
 @dataclass
 class SearchResult:
-    """su: best volume SU per episode; boxes: boxes placed by that packing; width: beam width used."""
+    """su: best volume SU per episode; boxes: boxes that packing placed; width: beam width; seed_su: per seed packer,
+    its own SU on each episode; source: per episode, what found the best packing (a seed's name, or 'search')."""
 
     su: list[float]
     boxes: list[int]
     width: int
+    seed_su: dict[str, list[float]] = field(default_factory=dict)
+    source: list[str] = field(default_factory=list)
 
 
-def _episode(stream: BoxStream, e: int, bin_size, rules: GridRules, width: int, max_children: int):
-    W, L, H = bin_size
-    h = torch.zeros(1, W, L, dtype=torch.long)
-    box, _ = stream.boxes(torch.tensor([e]), torch.tensor([0]))
-    k, vol = 0, 0
-    while h.shape[0]:
-        boxes = box.expand(h.shape[0], 3).contiguous()
-        stats, mask = footprint_stats_mask(h, boxes, H, rules.support)
-        if not mask.any():
-            break
-        # Candidates: the best max_children placements by the height-map-minimisation score, built and deduplicated.
-        area = footprints(boxes).prod(-1)[:, :, None, None]
-        added = area * (stats.z.long() + boxes[:, 2, None, None, None]) - _footprint_sums(h, boxes)
-        score = (h.flatten(1).sum(1)[:, None, None, None] + added).masked_fill(~mask, torch.iinfo(torch.long).max)
-        flat = score.flatten()
-        top = flat.topk(min(int(mask.sum()), max_children), largest=False).indices
-        s, a = top // (2 * W * L), top % (2 * W * L)
-        r, xy = a // (W * L), a % (W * L)
-        child, _ = place(h[s], boxes[s], torch.stack([r, xy // L, xy % L], 1))
-        child, first = _unique_rows(child)
-        vol += int(box.prod())
-        k += 1
-        # Lookahead: rank by how many placements the next box (known to the oracle) has, then by the score.
-        box, _ = stream.boxes(torch.tensor([e]), torch.tensor([k]))
-        n_next = footprint_stats_mask(child, box.expand(child.shape[0], 3).contiguous(), H, rules.support)[1].flatten(1).sum(1)
-        live = n_next > 0
-        if not live.any():
-            break
-        key = flat[top][first].double() - n_next.double() * (W * L * H * 8 + 1)
-        order = torch.argsort(key.masked_fill(~live, float("inf")), stable=True)[: min(width, int(live.sum()))]
-        h = child[order]
-    return vol, k
+def trajectories(policy, box_set: BoxSet, episodes: int, seed: int, rules: GridRules) -> list[list[torch.Tensor]]:
+    """Heightmaps after each placement of `policy` (an agents.policy callable) on episodes 0..episodes-1."""
+    b = PackingBatch(box_set, episodes, seed=seed, rules=rules)
+    b.reset()
+    out = [[] for _ in range(episodes)]
+    alive = torch.ones(episodes, dtype=torch.bool)
+    while alive.any():
+        res = b.step(policy(b))
+        for e in (alive & res.feasible).nonzero(as_tuple=True)[0].tolist():
+            out[e].append(b.heightmap[e].clone())
+        alive &= ~res.terminated
+    return out
+
+
+def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, support: float) -> torch.Tensor:
+    """Volume the best of the greedy rollouts adds to each map h [n, W, L] placing boxes seq [K, 3] in order
+    (each rollout stops at its first box that fits nowhere)."""
+    best = torch.zeros(h.shape[0], dtype=torch.long)
+    for choose in ROLLOUTS.values():
+        cur, idx = h, torch.arange(h.shape[0])  # the maps still packing, and which input each one is
+        vol = torch.zeros(h.shape[0], dtype=torch.long)
+        for box in seq:
+            bx = box.expand(cur.shape[0], 3).contiguous()
+            _, mask = footprint_stats_mask(cur, bx, H, support)
+            fits = mask.flatten(1).any(1)
+            if not bool(fits.all()):
+                cur, bx, mask, idx = cur[fits], bx[fits], mask[fits], idx[fits]
+            if idx.numel() == 0:
+                break
+            act, _ = choose(cur, bx, H, support, mask=mask)
+            cur = place(cur, bx, act)[0]
+            vol[idx] += int(box.prod())
+        best = torch.maximum(best, vol)
+    return best
 
 
 def _unique_rows(x: torch.Tensor):
@@ -72,21 +88,79 @@ def _unique_rows(x: torch.Tensor):
     return x[first], first
 
 
-def beam_search(box_set: BoxSet | str, episodes: int, seed: int = 0, rules: GridRules = GridRules(), width: int = 32,
-                max_children: int = 4096, progress=None) -> SearchResult:
-    """Best packing of episodes 0..episodes-1 under `seed` found by a beam of `width` partial packings.
+def _episode(seq: torch.Tensor, seeds: list[list[torch.Tensor]], bin_size, rules: GridRules, width: int,
+             max_children: int) -> tuple[int, int, int]:
+    """(best volume, boxes it placed, index of the seed that found it or -1 for the search) of one episode."""
+    W, L, H = bin_size
+    vols = [0] + seq.prod(1).cumsum(0).tolist()  # volume after k boxes
+    best_k, src = 0, -1
+    for i, t in enumerate(seeds):
+        if len(t) > best_k:
+            best_k, src = len(t), i
+    h = torch.zeros(1, W, L, dtype=torch.long)
+    for k in range(seq.shape[0]):
+        box = seq[k]
+        boxes = box.expand(h.shape[0], 3).contiguous()
+        stats, mask = footprint_stats_mask(h, boxes, H, rules.support)
+        children = []
+        if mask.any():
+            area = footprints(boxes).prod(-1)[:, :, None, None]
+            added = area * (stats.z.long() + box[2]) - _footprint_sums(h, boxes)
+            score = (h.flatten(1).sum(1)[:, None, None, None] + added).masked_fill(~mask, torch.iinfo(torch.long).max)
+            top = score.flatten().topk(min(int(mask.sum()), max_children), largest=False).indices
+            s, a = top // (2 * W * L), top % (2 * W * L)
+            r, xy = a // (W * L), a % (W * L)
+            children.append(place(h[s], boxes[s], torch.stack([r, xy // L, xy % L], 1))[0])
+        children += [t[k][None] for t in seeds if len(t) > k]  # the seeds' states after box k
+        if not children:
+            break
+        child, _ = _unique_rows(torch.cat(children))
+        # every child has placed boxes 0..k; complete it on the known rest of the sequence
+        value = vols[k + 1] + _rollout_volume(child, seq[k + 1:], H, rules.support)
+        top_v = int(value.max())
+        if top_v > vols[best_k]:
+            best_k = next(j for j in range(len(vols)) if vols[j] == top_v)
+            src = -1
+        if k + 1 >= seq.shape[0]:
+            break
+        nxt = seq[k + 1].expand(child.shape[0], 3).contiguous()
+        live = footprint_stats_mask(child, nxt, H, rules.support)[1].flatten(1).any(1)
+        if not live.any():
+            break
+        order = torch.argsort(value.masked_fill(~live, -1), descending=True, stable=True)
+        h = child[order[: min(width, int(live.sum()))]]
+    return vols[best_k], best_k, src
 
-    max_children: candidates per step (best by score) built and deduplicated before the beam is cut."""
-    if width < 1:
-        raise ValueError(f"width must be >= 1, got {width}")
+
+def oracle_search(box_set: BoxSet | str, episodes: int, seed: int = 0, rules: GridRules = GridRules(), width: int = 16,
+                  max_children: int = 512, seed_policies: dict | None = None, progress=None) -> SearchResult:
+    """Best packing found for episodes 0..episodes-1 under `seed`; see the module docstring.
+
+    seed_policies: name -> agents.policy callable, run first and seeded into the search (None: DBLF and hm-min)."""
+    if width < 1 or max_children < 1:
+        raise ValueError(f"width and max_children must be >= 1, got {width} and {max_children}")
     bs = load_box_set(box_set) if isinstance(box_set, str) else box_set
-    stream = BoxStream(bs, seed, "cpu")
+    if seed_policies is None:
+        from agents.policy import make_policy
+
+        seed_policies = {n: make_policy(n, bs) for n in ("dblf", "hm-min")}
+    names = list(seed_policies)
     W, L, H = bs.bin_size
-    su, nb = [], []
+    tr = {n: trajectories(p, bs, episodes, seed, rules) for n, p in seed_policies.items()}
+    # no sequence is longer than the bin volume over the smallest box volume
+    k_max = W * L * H // bs.min_volume() + 1
+    stream = BoxStream(bs, seed, "cpu")
+    res = SearchResult([], [], width, {n: [] for n in names}, [])
     for e in range(episodes):
-        v, k = _episode(stream, e, bs.bin_size, rules, width, max(width, max_children))
-        su.append(v / (W * L * H))
-        nb.append(k)
+        seq, _ = stream.boxes(torch.full((k_max,), e), torch.arange(k_max))
+        seeds = [tr[n][e] for n in names]
+        v, k, src = _episode(seq, seeds, bs.bin_size, rules, width, max(width, max_children))
+        res.su.append(v / (W * L * H))
+        res.boxes.append(k)
+        res.source.append(names[src] if src >= 0 else "search")
+        vols = [0] + seq.prod(1).cumsum(0).tolist()
+        for n, t in zip(names, seeds):
+            res.seed_su[n].append(vols[len(t)] / (W * L * H))
         if progress is not None:
             progress(1)
-    return SearchResult(su, nb, width)
+    return res

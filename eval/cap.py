@@ -1,27 +1,23 @@
-"""How much SU a rule set allows: oracle beam search (agents.search) beside the online packers.
+"""What the rules allow on these box sequences: an offline search (agents.search) beside the online packers.
 
-    python -m eval.cap --env env1 --episodes 200 --width 64 [--rules literal] [--json]
+    python -m eval.cap --env env2 --rules paper --episodes 200 [--width 8 --max-children 128] [--json]
 
-The beam sees every future box of an episode, so it is a yardstick, not a competitor: an online
-packer close to it is close to what the rules allow on these box sequences.
+The search sees every future box of an episode and is seeded with every listed online packer's own packing of
+it, so on each episode it is at least as good as each of them; the table says on how many episodes it is
+strictly better, and the run fails if it is ever worse. It is a yardstick (what a packer that knew the sequence
+reaches), not an upper bound.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 
 from agents.boxes import BoxSetError, load_box_set
-from agents.policy import RULESETS, evaluate, get_ruleset, make_policy
-from agents.search import beam_search
-
-
-def _stats(v):
-    m = sum(v) / len(v)
-    sem = math.sqrt(sum((x - m) ** 2 for x in v) / max(len(v) - 1, 1) / len(v))
-    return m, sem
+from agents.policy import RULESETS, get_ruleset, make_policy
+from agents.search import oracle_search
+from agents.stats import mean_sem
 
 
 def main(argv=None) -> int:
@@ -29,8 +25,8 @@ def main(argv=None) -> int:
     p.add_argument("--env", "--boxes", dest="env", default="env1", help="env1, env2, env2r or a box-set JSON path")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--width", type=int, default=64, help="beam width (partial packings kept per box)")
-    p.add_argument("--max-children", type=int, default=32768, help="candidate placements built per box")
+    p.add_argument("--width", type=int, default=8, help="beam width (partial packings kept per box)")
+    p.add_argument("--max-children", type=int, default=128, help="candidate placements built per box")
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)}")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
@@ -44,37 +40,43 @@ def main(argv=None) -> int:
     except (BoxSetError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    pols = {}
+    for name in a.policies:
+        try:
+            pols[name] = make_policy(name, bs, seed=a.seed, reading=rs.reading, rules=a.rules)
+        except (ValueError, OSError) as e:  # unknown name, or a learned agent not shipped for this env / rule set
+            print(f"error: --policies {name}: {e}; drop it from --policies", file=sys.stderr)
+            return 2
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    with tqdm(total=a.episodes, desc="beam", unit="ep", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
-        res = beam_search(bs, a.episodes, a.seed, rs.rules, a.width, a.max_children, progress=bar.update)
-    rows = {f"beam-{a.width} (oracle)": (_stats(res.su), sum(res.boxes) / len(res.boxes))}
-    beam_s = time.perf_counter() - t0
-    for name in a.policies:
-        try:
-            if name in ("h2rl", "ppo"):
-                from agents.learned import make_learned_policy
-
-                pol = make_learned_policy(name, bs, rules=a.rules)
-            else:
-                pol = make_policy(name, bs, seed=a.seed)
-        except Exception as e:  # a learned agent not shipped for this env / rule set
-            print(f"note: {name} skipped ({e})", file=sys.stderr)
-            continue
-        r = evaluate(pol, bs, a.episodes, seed=a.seed, rules=rs.rules)
-        rows[name] = (_stats(r.su), sum(r.boxes) / len(r.boxes))
+    with tqdm(total=a.episodes, desc="search", unit="ep", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
+        res = oracle_search(bs, a.episodes, a.seed, rs.rules, a.width, a.max_children, seed_policies=pols,
+                            progress=bar.update)
+    search_s = time.perf_counter() - t0
+    W, L, H = bs.bin_size
+    worse = {n: sum(o > s + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
+    if any(worse.values()):
+        print(f"error: the search fell below a seed packer on some episodes ({worse}); this is a bug", file=sys.stderr)
+        return 1
+    better = {n: sum(s > o + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
+    found = {k: res.source.count(k) for k in sorted(set(res.source))}
+    m, se = mean_sem(res.su)
     out = {"env": a.env, "rules": a.rules, "episodes": a.episodes, "seed": a.seed, "width": a.width,
-           "max_children": a.max_children, "beam_wall_s": round(beam_s, 1),
-           "su": {k: {"mean": v[0][0], "sem": v[0][1], "boxes": v[1]} for k, v in rows.items()}}
+           "max_children": a.max_children, "search_wall_s": round(search_s, 1), "best_found_by": found,
+           "search": {"mean": m, "sem": se, "boxes_mean": sum(res.boxes) / len(res.boxes), "per_episode": res.su},
+           "online": {n: dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n],
+                              episodes_search_worse=worse[n], per_episode=v) for n, v in res.seed_su.items()}}
     if a.json:
         print(json.dumps(out))
         return 0
-    print(f"{a.env}, rules {a.rules}, {a.episodes} episodes, seed {a.seed} (volume SU; beam {beam_s:.0f} s)")
-    print("| packer | SU % | boxes |")
+    print(f"{a.env}, rules {a.rules}, {a.episodes} episodes, seed {a.seed} (volume SU; search {search_s:.0f} s; "
+          f"best packing found by: {found})")
+    print("| packer | SU % | episodes where the search is better / worse |")
     print("|---|---:|---:|")
-    for k, ((m, s), nb) in rows.items():
-        print(f"| {k} | {100 * m:.2f} ± {100 * s:.2f} | {nb:.2f} |")
+    print(f"| search (oracle, width {a.width}) | {100 * m:.2f} ± {100 * se:.2f} | |")
+    for n, r in out["online"].items():
+        print(f"| {n} | {100 * r['mean']:.2f} ± {100 * r['sem']:.2f} | {r['episodes_search_better']} / {r['episodes_search_worse']} |")
     return 0
 
 

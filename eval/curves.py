@@ -1,10 +1,13 @@
 """SU against env steps and against wall time, for H2RL (student) and plain PPO, from the CSV logs.
 
     python -m eval.curves --run H2RL=runs/student_env1_s1 --run RL=runs/ppo_env1_s1 --out curves_env1.png
+    python -m eval.curves --run H2RL=runs/h2rl/s1,runs/h2rl/s2,runs/h2rl/s3 --run RL=... --out curves.png
 
-Reads <run>/logs/scalars/eval/su.csv (greedy SU on fixed episodes) and time/wall_s.csv. For a student
-run whose teacher checkpoint is found, a dashed twin of its curve is shifted by the teacher's steps and
-wall time, so the comparison can include what the teacher cost.
+Reads <run>/logs/scalars/eval/su.csv (greedy SU on fixed episodes) and time/wall_s.csv. A label with several
+run folders (one per training seed, comma-separated) is drawn as the mean over seeds with a shaded band from
+the lowest to the highest seed at each evaluation step (the steps all seeds logged). For a student run whose
+teacher checkpoint is found, a dashed twin of its curve is shifted by the teacher's steps and wall time, so
+the comparison can include what the teacher cost.
 """
 from __future__ import annotations
 
@@ -45,19 +48,36 @@ def teacher_cost(run: Path):
     return ck.get("step", 0), ck.get("wall_s", 0.0)
 
 
-def plot(runs: list[tuple[str, Path]], out: Path, hlines: list[tuple[str, float]], title: str = ""):
+def seed_curves(runs: list[Path]):
+    """(steps, mean wall s, mean SU, lowest SU, highest SU) over the evaluation steps every run logged."""
+    curves = [curve(r) for r in runs]
+    common = sorted(set.intersection(*(set(c[0]) for c in curves)))
+    if not common:
+        raise FileNotFoundError(f"runs {', '.join(map(str, runs))} share no evaluation step")
+    at = [{s: (w, v) for s, w, v in zip(*c)} for c in curves]
+    wall = [sum(a[s][0] for a in at) / len(at) for s in common]
+    su = [[a[s][1] for a in at] for s in common]
+    return common, wall, [sum(v) / len(v) for v in su], [min(v) for v in su], [max(v) for v in su]
+
+
+def plot(runs: list[tuple[str, list[Path]]], out: Path, hlines: list[tuple[str, float]], title: str = ""):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for i, (label, run) in enumerate(runs):
-        steps, wall, su = curve(run)
+    for i, (label, dirs) in enumerate(runs):
+        steps, wall, su, lo, hi = seed_curves(dirs)
         color = f"C{i}"
-        axes[0].plot(steps, [100 * v for v in su], color=color, label=label)
-        axes[1].plot([w / 60 for w in wall], [100 * v for v in su], color=color, label=label)
-        tc = teacher_cost(run)
+        name = label if len(dirs) == 1 else f"{label} (mean of {len(dirs)} seeds, band: range)"
+        axes[0].plot(steps, [100 * v for v in su], color=color, label=name)
+        axes[1].plot([w / 60 for w in wall], [100 * v for v in su], color=color, label=name)
+        if len(dirs) > 1:
+            axes[0].fill_between(steps, [100 * v for v in lo], [100 * v for v in hi], color=color, alpha=0.2, lw=0)
+            axes[1].fill_between([w / 60 for w in wall], [100 * v for v in lo], [100 * v for v in hi], color=color,
+                                 alpha=0.2, lw=0)
+        tc = teacher_cost(dirs[0])
         if tc:
             axes[0].plot([s + tc[0] for s in steps], [100 * v for v in su], color=color, ls="--", alpha=0.6,
                          label=f"{label} incl. teacher ({tc[0]} steps)")
@@ -85,7 +105,8 @@ def plot(runs: list[tuple[str, Path]], out: Path, hlines: list[tuple[str, float]
 
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m eval.curves", description=__doc__.split("\n\n")[0])
-    p.add_argument("--run", action="append", required=True, metavar="LABEL=DIR", help="a run folder to plot (repeatable)")
+    p.add_argument("--run", action="append", required=True, metavar="LABEL=DIR[,DIR...]",
+                   help="a run folder to plot, or one per seed separated by commas (repeatable)")
     p.add_argument("--hline", action="append", default=[], metavar="LABEL=SU", help="a reference SU in [0, 1], e.g. heuristic=0.375")
     p.add_argument("--title", default="")
     p.add_argument("--out", required=True, help="PNG path")
@@ -95,7 +116,7 @@ def main(argv=None):
         if "=" not in r:
             p.error(f"--run {r!r}: write LABEL=DIR, e.g. H2RL=runs/student_env1_s1")
         label, d = r.split("=", 1)
-        runs.append((label, Path(d)))
+        runs.append((label, [Path(x) for x in d.split(",") if x]))
     for h in a.hline:
         try:
             label, v = h.split("=", 1)

@@ -1,32 +1,36 @@
-"""The oracle beam search: never below its own greedy start, and its packings obey the rules."""
+"""The offline search: at least every seed packer on every episode, whole-box volumes, deterministic."""
+import pytest
 import torch
 
-from agents.policy import evaluate, make_policy
 from agents.boxes import load_box_set
-from agents.search import beam_search
+from agents.policy import evaluate, get_ruleset, make_policy
+from agents.search import oracle_search
+from agents.stream import BoxStream
 
 
-def test_beam_at_least_matches_greedy_and_volume_is_whole_boxes():
-    bs = load_box_set("env1")
-    wide = beam_search(bs, 12, seed=5, width=16, max_children=2048)
-    assert len(wide.su) == 12 and all(0 < s <= 1 for s in wide.su)
+@pytest.mark.parametrize("env,rules", [("env1", "literal"), ("env2", "paper")])
+def test_search_dominates_each_seed_packer_episode_by_episode(env, rules):
+    bs, rs = load_box_set(env), get_ruleset(rules).rules
+    pols = {n: make_policy(n, bs) for n in ("heuristic", "dblf", "hm-min")}
+    res = oracle_search(bs, 6, seed=5, rules=rs, width=2, max_children=16, seed_policies=pols)
+    W, L, H = bs.bin_size
+    for name, pol in pols.items():
+        online = evaluate(pol, bs, 6, seed=5, rules=rs).su
+        assert res.seed_su[name] == pytest.approx(online, abs=1e-12)  # the seeds are the packers' own episodes
+        assert all(s >= o - 1e-12 for s, o in zip(res.su, online)), name
+    # the search finds packings beyond its seeds (the old beam fell 28 points under DBLF under the paper rules)
+    best_seed = [max(v[e] for v in res.seed_su.values()) for e in range(6)]
+    assert sum(res.su) > sum(best_seed) and "search" in res.source
     # SU is the volume of the first `boxes` boxes of the sequence
-    from agents.stream import BoxStream
-
     st = BoxStream(bs, 5, "cpu")
-    for e, (su, k) in enumerate(zip(wide.su, wide.boxes)):
+    for e, (su, k) in enumerate(zip(res.su, res.boxes)):
         cells, _ = st.boxes(torch.full((k,), e), torch.arange(k))
-        assert abs(su - int(cells.prod(1).sum()) / 8000) < 1e-12
-    # the oracle with lookahead places at least as much as the online heuristic on average
-    h = evaluate(make_policy("heuristic", bs), bs, 12, seed=5).su
-    assert sum(wide.su) >= sum(h)
+        assert su == pytest.approx(int(cells.prod(1).sum()) / (W * L * H), abs=1e-12)
 
 
 def test_deterministic_and_bad_width():
-    import pytest
-
-    a = beam_search("env2", 3, seed=2, width=4, max_children=512)
-    b = beam_search("env2", 3, seed=2, width=4, max_children=512)
-    assert a.su == b.su and a.boxes == b.boxes
+    a = oracle_search("env2", 2, seed=2, width=2, max_children=32)
+    b = oracle_search("env2", 2, seed=2, width=2, max_children=32)
+    assert a.su == b.su and a.boxes == b.boxes and a.source == b.source
     with pytest.raises(ValueError, match="width"):
-        beam_search("env1", 1, width=0)
+        oracle_search("env1", 1, width=0)

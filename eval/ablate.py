@@ -1,0 +1,167 @@
+"""Ablation at a fixed step budget: each row is a set of `agents.train` flags, trained for every seed, then
+evaluated greedily on the training runs' own evaluation seed and reported with a 95 % bootstrap interval across
+seeds (`agents.stats.seed_interval`).
+
+    python -m eval.ablate --env env2 --rules paper --steps 100000 --seeds 1 2 3 --jobs 2 \\
+        --row "base=" --row "placement=--features placement" --out runs/ablation/env2-paper
+
+Runs live in OUT/<row>/s<seed>/ (checkpoint, logs, args); a rerun skips finished runs and resumes unfinished
+ones, so a killed sweep loses at most one checkpoint interval per run. `--jobs` runs that many trainings at once,
+each with cores / jobs threads. The table goes to stdout and OUT/ablation.{json,md} (atomically); the JSON keeps
+every episode's score, so intervals and tables can be recomputed. Choose a row by this table (evaluation seed
+10,000 by default), never by the reporting seed 0.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ALGOS = ("ppo", "student", "teacher")
+
+
+def _ckpt_step(run: Path) -> int:
+    import torch
+
+    f = run / "checkpoint.pt"
+    if not f.is_file():
+        return -1
+    return int(torch.load(f, map_location="cpu", weights_only=False)["step"])
+
+
+def train_command(a, row_flags: str, seed: int, run: Path, threads: int) -> list[str]:
+    cmd = [sys.executable, "-m", "agents.train", a.algo, "--env", a.env, "--rules", a.rules, "--seed", str(seed),
+           "--total-steps", str(a.steps), "--threads", str(threads), "--run-dir", str(run), "--no-progress",
+           *shlex.split(row_flags)]
+    if a.algo == "student":
+        cmd += ["--teacher", a.teacher.format(seed=seed)]
+    if (run / "checkpoint.pt").is_file():
+        cmd.append("--resume")
+    return cmd
+
+
+def run_all(jobs: list[tuple[str, list[str], Path]], parallel: int) -> None:
+    """Run the training commands, `parallel` at a time; a failed run stops the sweep with its last stderr line."""
+    pending, live = list(jobs), []
+    while pending or live:
+        while pending and len(live) < parallel:
+            name, cmd, run = pending.pop(0)
+            run.mkdir(parents=True, exist_ok=True)
+            log = open(run / "train.log", "a")
+            live.append((name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log, time.perf_counter(), run))
+            print(f"start {name}: {shlex.join(cmd[1:])}", flush=True)
+        time.sleep(2.0)
+        for item in list(live):
+            name, proc, log, t0, run = item
+            if proc.poll() is None:
+                continue
+            live.remove(item)
+            log.close()
+            if proc.returncode != 0:
+                for _, p, lg, _, _ in live:
+                    p.terminate()
+                    p.wait()
+                    lg.close()
+                tail = (run / "train.log").read_text().strip().splitlines()[-1:] or ["(no output)"]
+                raise RuntimeError(f"{name} exited {proc.returncode}: {tail[0]} (log: {run / 'train.log'})")
+            print(f"done  {name} in {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def evaluate_run(run: Path, env: str, rules: str, episodes: int, seed: int) -> dict:
+    from agents.boxes import load_box_set
+    from agents.learned import LearnedAgent
+    from agents.policy import evaluate, get_ruleset
+    from agents.train import load_checkpoint
+
+    ck = load_checkpoint(run / "checkpoint.pt")
+    agent = LearnedAgent(ck)
+    r = evaluate(agent, load_box_set(env), episodes, seed=seed, rules=get_ruleset(rules).rules)
+    return {"step": ck["step"], "wall_s": ck["wall_s"], "su": r.su, "compactness": r.compactness}
+
+
+def table(doc: dict) -> str:
+    from agents.stats import seed_interval
+
+    lines = [f"{doc['env']}, rules {doc['rules']}, {doc['algo']}, {doc['steps']:,} steps, seeds "
+             f"{', '.join(map(str, doc['seeds']))}; greedy, env mask, {doc['eval_episodes']} episodes of seed "
+             f"{doc['eval_seed']}; mean over seeds and episodes [95 % bootstrap CI across seeds]", "",
+             "| row | flags | SU % (volume) | SU % (compactness) | per seed (volume) | wall per run |",
+             "|---|---|---:|---:|---|---:|"]
+    for name, row in doc["rows"].items():
+        runs = row["runs"]
+        vol = seed_interval([r["su"] for r in runs.values()])
+        cpt = seed_interval([r["compactness"] for r in runs.values()])
+        per = ", ".join(f"{100 * sum(r['su']) / len(r['su']):.2f}" for r in runs.values())
+        wall = sum(r["wall_s"] for r in runs.values()) / len(runs)
+        lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {vol.fmt()} | {cpt.fmt()} | {per} | {wall:.0f} s |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.ablate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="env2")
+    p.add_argument("--rules", default="paper")
+    p.add_argument("--algo", default="ppo", choices=ALGOS[:2])
+    p.add_argument("--teacher", default="", help="student: teacher checkpoint path, {seed} is replaced by the seed")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps per run")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--row", action="append", default=[], metavar="NAME=FLAGS", help="a row: name and agents.train flags")
+    p.add_argument("--jobs", type=int, default=1, help="trainings at once (threads each: cores / jobs)")
+    p.add_argument("--eval-episodes", type=int, default=500)
+    p.add_argument("--eval-seed", type=int, default=10_000, help="the training runs' evaluation seed (not 0)")
+    p.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    rows = []
+    for r in a.row or ["defaults="]:
+        name, sep, flags = r.partition("=")
+        if not sep or not name or "/" in name:
+            p.error(f"--row {r!r}: write NAME=FLAGS (NAME without '/'), e.g. \"wide=--width 64\"")
+        rows.append((name, flags))
+    if len(set(n for n, _ in rows)) != len(rows):
+        p.error("--row names must differ")
+    if a.algo == "student" and "{seed}" not in a.teacher:
+        p.error("--algo student needs --teacher PATH with {seed}, e.g. runs/teacher/s{seed}/checkpoint.pt")
+    if a.steps < 1 or a.jobs < 1 or a.eval_episodes < 1:
+        p.error("--steps, --jobs and --eval-episodes must be >= 1")
+    if a.eval_seed == 0:
+        p.error("--eval-seed 0 is the reporting seed; choose rows on another (default 10000)")
+    from agents.train import parse_args
+
+    out = Path(a.out)
+    threads = max(1, (os.cpu_count() or 1) // a.jobs)
+    jobs = []
+    for name, flags in rows:
+        for s in a.seeds:
+            run = out / name / f"s{s}"
+            cmd = train_command(a, flags, s, run, threads)
+            parse_args(cmd[3:])  # bad flags fail here, before any training
+            if _ckpt_step(run) < a.steps:
+                jobs.append((f"{name}/s{s}", cmd, run))
+    from eval.real_sim import atomic_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        run_all(jobs, a.jobs)
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    doc = {"env": a.env, "rules": a.rules, "algo": a.algo, "steps": a.steps, "seeds": a.seeds,
+           "eval_episodes": a.eval_episodes, "eval_seed": a.eval_seed, "rows": {}}
+    for name, flags in rows:
+        doc["rows"][name] = {"flags": flags, "runs": {
+            str(s): evaluate_run(out / name / f"s{s}", a.env, a.rules, a.eval_episodes, a.eval_seed) for s in a.seeds}}
+    md = table(doc)
+    atomic_json(doc, out / "ablation.json")
+    tmp = out / "ablation.md.tmp"
+    tmp.write_text(md)
+    os.replace(tmp, out / "ablation.md")
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
