@@ -6,7 +6,6 @@ come from ``agents.learned``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -16,6 +15,7 @@ from agents import heuristics as H
 from agents.boxes import BoxSet
 from agents.engine import PackingBatch
 from agents.grid import GridRules
+from agents.stats import mean_sem
 
 RULE_POLICIES = ("heuristic", "noisy-heuristic", "dblf", "hm-min")
 LEARNED_POLICIES = ("h2rl", "ppo")
@@ -92,18 +92,6 @@ def make_policy(name: str, box_set: BoxSet, seed: int = 0, reading: HeuristicRea
     return run
 
 
-def _mean(v):
-    return sum(v) / len(v)
-
-
-def _sem(v):
-    n = len(v)
-    if n < 2:
-        return 0.0
-    m = _mean(v)
-    return math.sqrt(sum((s - m) ** 2 for s in v) / (n - 1) / n)
-
-
 @dataclass
 class EvalResult:
     """Per-episode results, in episode-id order."""
@@ -121,21 +109,21 @@ class EvalResult:
 
     @property
     def su_mean(self) -> float:
-        return _mean(self.su)
+        return mean_sem(self.su)[0]
 
     @property
     def su_sem(self) -> float:
-        return _sem(self.su)
+        return mean_sem(self.su)[1]
 
     def metric(self, su_metric: str = "volume") -> tuple[float, float]:
         """(mean, standard error) of the chosen SU reading."""
         v = self.su if su_metric == "volume" else self.compactness
-        return _mean(v), _sem(v)
+        return mean_sem(v)
 
     @property
     def compactness_mean(self) -> float:
         """Placed volume / (W * L * final stack height): the SU reading relative to the used height."""
-        return _mean(self.compactness)
+        return mean_sem(self.compactness)[0]
 
     @property
     def boxes_mean(self) -> float:

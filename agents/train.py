@@ -69,7 +69,7 @@ class Args:
     teacher: str = ""  # student: path to a teacher (or student) checkpoint whose critic initialises ours
     width: int = 32  # conv channels of both nets
     hidden: int = 128  # critic MLP width
-    arch: str = "lite"  # actor layout (agents.nets.ARCHS): lite | unet (the shipped agents' first layout)
+    arch: str = "unet"  # actor layout (agents.nets.ARCHS): unet | lite (faster, learns worse: docs/learning.md)
     features: str = "base"  # input planes of both nets (agents.nets.FEATURES): base | placement
     bf16: bool | None = None  # bf16 autocast for the conv trunks (heads stay fp32); default: where the hardware has bf16
     channels_last: bool = True

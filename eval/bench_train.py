@@ -13,7 +13,6 @@ same env, measured in the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import subprocess

@@ -40,6 +40,7 @@ import torch
 
 from agents.boxes import BoxSet, BoxSetError, Sku, load_box_set
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS, get_ruleset, make_policy
+from agents.stats import mean_sem
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
@@ -512,11 +513,6 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
 
 
 # ---------------------------------------------------------------------------- summary
-def _sem(v) -> float:
-    v = np.asarray(v, float)
-    return float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
-
-
 def summarise(results: list[EpisodeResult]) -> dict:
     """Per-policy means over episodes (SU in %, errors over the boxes that reached the bin)."""
     steps = [s for r in results for s in r.steps if s.outcome != "infeasible_action"]  # physical attempts
@@ -528,9 +524,9 @@ def summarise(results: list[EpisodeResult]) -> dict:
     p95 = lambda v: float(np.percentile(v, 95)) if len(v) else float("nan")
     return {
         "episodes": len(results),
-        "exec_su": float(np.mean(ex)), "exec_su_sem": _sem(ex),
+        "exec_su": float(np.mean(ex)), "exec_su_sem": mean_sem(ex)[1],
         "exec_su_mm3": float(np.mean([100 * r.exec_su_mm3 for r in results])),
-        "planned_su": float(np.mean(pl)), "planned_su_sem": _sem(pl),
+        "planned_su": float(np.mean(pl)), "planned_su_sem": mean_sem(pl)[1],
         "gap": float(np.mean(pl) - np.mean(ex)),
         "exec_compactness": float(np.mean([100 * r.exec_compactness for r in results])),
         "planned_compactness": float(np.mean([100 * r.planned_compactness for r in results])),
@@ -725,7 +721,7 @@ def grid_reference(name: str, setup: Setup, args, cache: dict) -> dict:
         s, c = grid_episode(pol, setup, e)
         su.append(100 * s)
         comp.append(100 * c)
-    return {"grid_su": float(np.mean(su)), "grid_su_sem": _sem(su), "grid_compactness": float(np.mean(comp))}
+    return {"grid_su": float(np.mean(su)), "grid_su_sem": mean_sem(su)[1], "grid_compactness": float(np.mean(comp))}
 
 
 def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
 from pathlib import Path
 
 import torch
+
+from agents.stats import mean_sem
 
 PAPER_I = {
     "env1": {"heuristic": 48.60, "noisy-heuristic": 33.20, "ppo": 50.67, "h2rl": 54.46},
@@ -27,12 +28,6 @@ PAPER_I = {
 PAPER_II = {"env1": [57.58, 59.31, 61.77, 62.57, 63.69], "env2": [68.73, 70.94, 72.55, 73.37, 73.77]}
 ROWS_I = [("heuristic", "Heuristic"), ("noisy-heuristic", "Heuristic (noisy)"), ("ppo", "RL (plain PPO)"),
           ("h2rl", "H2RL (ours)"), ("dblf", "DBLF (reference)"), ("hm-min", "Height-map min (reference)")]
-
-
-def _stats(su: list[float]) -> tuple[float, float]:
-    n = len(su)
-    m = sum(su) / n
-    return m, (math.sqrt(sum((s - m) ** 2 for s in su) / (n - 1) / n) if n > 1 else 0.0)
 
 
 def _fmt(cell) -> str:
@@ -92,7 +87,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                     continue
                 t0 = time.perf_counter()
                 agent = learned.load_agent(env, "h2rl", checkpoint=path)
-                out["table2"][env][k] = _stats(evaluate_buffer(agent, bs, k, episodes, seed, rules=rs.rules, su_metric=rs.su_metric))
+                out["table2"][env][k] = mean_sem(evaluate_buffer(agent, bs, k, episodes, seed, rules=rs.rules, su_metric=rs.su_metric))
                 if progress:
                     print(f"[tables] {rsn} {env} buffer-{k}: {_fmt(out['table2'][env][k])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return res

@@ -1,0 +1,188 @@
+"""Learned packers across training seeds, on the reporting seed, beside the classic rules and the search yardstick,
+and the paper's two claims tested with bootstrap intervals.
+
+    python -m eval.learners --env env2 --rules paper --run H2RL=runs/h2rl/s1,runs/h2rl/s2,runs/h2rl/s3 \\
+        --run PPO=runs/ppo/s1,runs/ppo/s2,runs/ppo/s3 --episodes 1000 --seed 0 --out docs/results/learners_env2-paper.json
+
+Every run folder (or checkpoint file) is one training seed. Each is evaluated greedily on episodes 0..N-1 of
+`--seed` under the env's exact mask and under the feasibility head's prediction (the paper's blocking). Rows:
+mean over seeds and episodes with a 95 % two-level bootstrap interval (`agents.stats`). Claims, per env and rule set:
+(a) H2RL's final SU is not below PPO's: the interval of H2RL - PPO has its low end >= 0 (or straddles 0: "not
+    shown either way"); (b) H2RL reaches 95 % of PPO's final SU in at most half of PPO's steps, read from the
+    training curves (greedy SU on the training eval seed): per seed, the first logged step at or above the target.
+The JSON keeps every episode's score; `--markdown` re-renders a saved JSON without evaluating.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+CLASSIC = ("heuristic", "dblf", "hm-min")
+
+
+def _checkpoint(p: Path) -> Path:
+    return p / "checkpoint.pt" if p.is_dir() else p
+
+
+def _curve(run: Path) -> list[tuple[int, float]]:
+    f = run / "logs" / "scalars" / "eval" / "su.csv"
+    return [(int(float(r[0])), float(r[1])) for r in csv.reader(open(f)) if r] if f.is_file() else []
+
+
+def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, seed: int, search_episodes: int) -> dict:
+    from agents.boxes import load_box_set
+    from agents.learned import LearnedAgent
+    from agents.policy import evaluate, get_ruleset, make_policy
+    from agents.train import load_checkpoint
+
+    bs, rs = load_box_set(env), get_ruleset(rules)
+    doc = {"env": env, "rules": rules, "episodes": episodes, "seed": seed, "su_metric": rs.su_metric,
+           "learned": {}, "classic": {}, "search": None}
+    for label, paths in runs.items():
+        seeds = []
+        for p in paths:
+            ck = load_checkpoint(_checkpoint(p), env)
+            row = {"path": str(p), "train_seed": ck["args"]["seed"], "steps": ck["step"], "wall_s": ck["wall_s"],
+                   "device": ck.get("device", "cpu"), "curve": _curve(p) if p.is_dir() else []}
+            for mode in ("env", "predicted"):
+                r = evaluate(LearnedAgent(ck, mask_mode=mode), bs, episodes, seed=seed, rules=rs.rules)
+                row[mode] = {"su": r.su, "compactness": r.compactness}
+            seeds.append(row)
+            print(f"{label} {p}: SU {100 * sum(row['env']['su']) / episodes:.2f} % (env mask), "
+                  f"{100 * sum(row['predicted']['su']) / episodes:.2f} % (predicted)", file=sys.stderr, flush=True)
+        doc["learned"][label] = seeds
+    for name in CLASSIC:
+        r = evaluate(make_policy(name, bs, reading=rs.reading), bs, episodes, seed=seed, rules=rs.rules)
+        doc["classic"][name] = {"su": r.su, "compactness": r.compactness}
+    if search_episodes:
+        from agents.search import oracle_search
+
+        res = oracle_search(bs, search_episodes, seed, rs.rules)
+        doc["search"] = {"episodes": search_episodes, "su": res.su, "seed_su": res.seed_su}
+    return doc
+
+
+def _steps_to(curve: list[tuple[int, float]], target: float):
+    return next((s for s, v in curve if v >= target), None)
+
+
+def summarise(doc: dict, h2rl: str = "H2RL", ppo: str = "PPO") -> dict:
+    """Intervals per row and the two claims (where both labels are present)."""
+    from agents.stats import difference_interval, mean_sem, seed_interval
+
+    out = {"rows": {}, "claims": {}}
+    for label, seeds in doc["learned"].items():
+        out["rows"][label] = {
+            f"{mode}/{metric}": seed_interval([s[mode][metric] for s in seeds]).as_dict()
+            for mode in ("env", "predicted") for metric in ("su", "compactness")}
+    for name, r in doc["classic"].items():
+        out["rows"][name] = {f"env/{m}": dict(zip(("value", "sem"), mean_sem(r[m]))) for m in ("su", "compactness")}
+    if h2rl in doc["learned"] and ppo in doc["learned"]:
+        a, b = doc["learned"][h2rl], doc["learned"][ppo]
+        for metric in ("su", "compactness"):
+            d = difference_interval([s["env"][metric] for s in a], [s["env"][metric] for s in b])
+            verdict = "holds" if d.low >= 0 else ("fails" if d.high < 0 else "not shown either way (interval straddles 0)")
+            out["claims"][f"a/{metric}"] = {**d.as_dict(), "verdict": verdict}
+        # (b) from the training curves: PPO's final = mean over its seeds of the last logged eval
+        finals = [s["curve"][-1][1] for s in b if s["curve"]]
+        if finals and all(s["curve"] for s in a):
+            target = 0.95 * sum(finals) / len(finals)
+            half = 0.5 * sum(s["steps"] for s in b) / len(b)
+            reach = [_steps_to(s["curve"], target) for s in a]
+            ok = [r is not None and r <= half for r in reach]
+            out["claims"]["b"] = {"target_su": target, "half_ppo_steps": half, "h2rl_steps_to_target": reach,
+                                  "seeds_within_half": sum(ok), "seeds": len(ok),
+                                  "verdict": "holds" if all(ok) else ("fails" if not any(ok) else "mixed across seeds")}
+    return out
+
+
+def markdown(doc: dict, summary: dict) -> str:
+    pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
+    n_seeds = {k: len(v) for k, v in doc["learned"].items()}
+    lines = [f"**{doc['env']}, rules {doc['rules']}**: greedy, {doc['episodes']} episodes of seed {doc['seed']}; learned rows: "
+             "mean over seeds and episodes [95 % bootstrap CI across seeds]; classic rows: mean ± s.e.", "",
+             "| packer | seeds | SU % (volume) | SU % (compactness) | volume SU, predicted mask | steps per seed |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for label, seeds in doc["learned"].items():
+        r = summary["rows"][label]
+        f = lambda k: f"{pct(r[k]['value'])} [{pct(r[k]['ci95'][0])}, {pct(r[k]['ci95'][1])}]"  # noqa: E731
+        steps = sorted({s["steps"] for s in seeds})
+        lines.append(f"| {label} | {n_seeds[label]} | {f('env/su')} | {f('env/compactness')} | {f('predicted/su')} | "
+                     f"{', '.join(f'{x:,}' for x in steps)} |")
+    for name in doc["classic"]:
+        r = summary["rows"][name]
+        lines.append(f"| {name} | | {pct(r['env/su']['value'])} ± {pct(r['env/su']['sem'])} | "
+                     f"{pct(r['env/compactness']['value'])} ± {pct(r['env/compactness']['sem'])} | | |")
+    if doc.get("search"):
+        s = doc["search"]
+        lines.append(f"| search (offline yardstick, first {s['episodes']} episodes) | | {pct(sum(s['su']) / len(s['su']))} | | | |")
+    c = summary["claims"]
+    if c:
+        lines += ["", "Claims (paper): (a) H2RL's final SU is not below PPO's; (b) H2RL reaches 95 % of PPO's final SU in "
+                  "at most half of PPO's steps.", ""]
+        for metric in ("su", "compactness"):
+            a = c[f"a/{metric}"]
+            lines.append(f"- (a), {metric}: H2RL - PPO = {pct(a['value'])} points [{pct(a['ci95'][0])}, "
+                         f"{pct(a['ci95'][1])}]: {a['verdict']}.")
+        if "b" in c:
+            b = c["b"]
+            reach = ", ".join("never" if r is None else f"{r:,}" for r in b["h2rl_steps_to_target"])
+            lines.append(f"- (b): target {pct(b['target_su'])} % (training eval seed); H2RL's steps to it per seed: {reach}; "
+                         f"half of PPO's steps: {b['half_ppo_steps']:,.0f}; {b['seeds_within_half']} of {b['seeds']} "
+                         f"seeds within: {b['verdict']}.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.learners", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="env2")
+    p.add_argument("--rules", default="paper")
+    p.add_argument("--run", action="append", default=[], metavar="LABEL=DIR[,DIR...]",
+                   help="one run folder or checkpoint per training seed (repeatable); H2RL and PPO labels get the claims")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--search-episodes", type=int, default=100, help="episodes the offline search runs on (0: none)")
+    p.add_argument("--out", default="", help="JSON path (written atomically); a .md beside it")
+    p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON and exit")
+    a = p.parse_args(argv)
+    if a.markdown:
+        doc = json.loads(Path(a.markdown).read_text())
+        print(markdown(doc, summarise(doc)), end="")
+        return 0
+    runs = {}
+    for r in a.run:
+        label, sep, dirs = r.partition("=")
+        paths = [Path(x) for x in dirs.split(",") if x]
+        if not sep or not label or not paths:
+            p.error(f"--run {r!r}: write LABEL=DIR[,DIR...], e.g. H2RL=runs/h2rl/s1,runs/h2rl/s2")
+        missing = [str(x) for x in paths if not _checkpoint(x).is_file()]
+        if missing:
+            p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
+        runs[label] = paths
+    if not runs or a.episodes < 1 or a.search_episodes < 0:
+        p.error("give at least one --run, --episodes >= 1 and --search-episodes >= 0")
+    if a.out:
+        from eval.real_sim import atomic_json
+
+        out = Path(a.out)
+        if out.is_dir() or not out.parent.is_dir():
+            p.error(f"--out {out}: give a file path in an existing folder")
+    doc = measure(a.env, a.rules, runs, a.episodes, a.seed, a.search_episodes)
+    summary = summarise(doc)
+    doc["summary"] = summary
+    md = markdown(doc, summary)
+    if a.out:
+        atomic_json(doc, out)
+        tmp = out.with_suffix(".md.tmp")
+        tmp.write_text(md)
+        os.replace(tmp, out.with_suffix(".md"))
+    print(md, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
