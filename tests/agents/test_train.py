@@ -130,3 +130,71 @@ def test_rules_paper_sets_grid_and_noise_and_rejects_conflicts(tmp_path, capsys)
         train.main(["student", "--rules", "paper", "--teacher", str(tmp_path / "t" / "checkpoint.pt"), "--total-steps", "256",
                     "--run-dir", str(tmp_path / "s"), "--no-progress"])
     assert "trained under --rules literal" in capsys.readouterr().err
+
+
+def test_resume_restores_nets_and_optimiser_bitwise(tmp_path):
+    run("ppo", tmp_path / "r", "--total-steps", "256", "--eval-every", "0")
+    before = train.load_checkpoint(tmp_path / "r" / "checkpoint.pt")
+    after_state = run("ppo", tmp_path / "r", "--total-steps", "256", "--resume", "--eval-every", "0")
+    after = train.load_checkpoint(tmp_path / "r" / "checkpoint.pt")
+    assert after_state["step"] == before["step"]
+    for key in ("actor", "critic"):
+        assert before[key].keys() == after[key].keys()
+        assert all(torch.equal(before[key][k], after[key][k]) for k in before[key]), key
+    fresh = train.load_checkpoint(tmp_path / "r" / "checkpoint.pt")  # and not a re-initialised net
+    run("ppo", tmp_path / "other", "--total-steps", "0", "--seed", "9")
+    other = train.load_checkpoint(tmp_path / "other" / "checkpoint.pt")
+    assert not torch.equal(fresh["actor"]["stem.weight"], other["actor"]["stem.weight"])
+    ob, oa = before["optim"], after["optim"]
+    assert ob["param_groups"] == oa["param_groups"]
+    for i, st in ob["state"].items():
+        assert all(torch.equal(st[k], oa["state"][i][k]) for k in st), i
+    assert torch.equal(before["rng"]["torch"], after["rng"]["torch"])
+
+
+def test_entropy_matches_torchrl_masked_categorical():
+    from torchrl.modules import MaskedCategorical
+
+    g = torch.Generator().manual_seed(0)
+    logits = (torch.randn(64, 800, generator=g) * 40).requires_grad_()
+    mask = torch.rand(64, 800, generator=g) < 0.3
+    mask[0] = False
+    mask[0, 5] = True  # one legal action: entropy 0
+    ours, ref = train.PlacementCategorical(logits=logits, mask=mask), MaskedCategorical(logits=logits, mask=mask)
+    e1, e2 = ours.entropy(), ref.entropy()
+    assert torch.allclose(e1, e2, atol=1e-5) and e1[0].abs() < 1e-6
+    g1 = torch.autograd.grad(e1.sum(), logits)[0]
+    g2 = torch.autograd.grad(e2.sum(), logits)[0]
+    assert torch.isfinite(g1).all() and torch.allclose(g1, g2, atol=1e-5)
+
+
+def test_student_needs_a_teacher_with_the_same_critic(tmp_path, capsys):
+    run("teacher", tmp_path / "t", "--total-steps", "128")
+    with pytest.raises(SystemExit) as e:
+        train.main(["student", *TINY, "--teacher", str(tmp_path / "t" / "checkpoint.pt"), "--features", "placement",
+                    "--total-steps", "128", "--run-dir", str(tmp_path / "s")])
+    assert e.value.code == 2
+    assert "pass --features base" in capsys.readouterr().err
+
+
+def test_a_short_run_learns_beyond_random(tmp_path):
+    """PPO on the 10^3 zhao-rs bin for 8k steps, seed 1: greedy SU on 128 eval episodes (seed 10000) at least
+    5 points above a uniform-random packer's (measured: 38.0 % vs 29.4 %)."""
+    from agents.boxes import load_box_set
+    from agents.grid import flat_to_rxy
+    from agents.policy import evaluate
+
+    zhao = "assets/boxes/zhao-rs.json"
+    args = train.parse_args(["ppo", "--env", zhao, "--num-envs", "64", "--rollout-len", "16", "--minibatch", "256",
+                             "--total-steps", "8192", "--eval-every", "8", "--eval-episodes", "128", "--no-progress",
+                             "--run-dir", str(tmp_path / "p")])
+    s = train.train(args)
+    gen = torch.Generator().manual_seed(0)
+
+    def uniform(b):
+        w = b.mask.flatten(1).float() + 1e-12
+        return flat_to_rxy(torch.multinomial(w, 1, generator=gen).squeeze(1), b.W, b.L)
+
+    rand = evaluate(uniform, load_box_set(zhao), 128, seed=10_000).su_mean
+    assert rand == pytest.approx(0.294, abs=0.03)
+    assert s["eval_su"] > rand + 0.05, (s["eval_su"], rand)
