@@ -13,6 +13,7 @@ same env, measured in the same run.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import subprocess
@@ -23,8 +24,8 @@ from pathlib import Path
 
 # The configuration the shipped agents were trained with (their cards' commands): 1 thread, bf16 autocast,
 # channels_last, 3 PPO epochs on Env-1 and 2 on Env-2.
-SHIPPED = {"env1": "--threads 1 --bf16 --channels-last --epochs 3 --width 32 --features base --arch unet",
-           "env2": "--threads 1 --bf16 --channels-last --epochs 2 --width 32 --features base --arch unet"}
+SHIPPED = {"env1": "--threads 1 --bf16 --channels-last --epochs 3 --width 32",
+           "env2": "--threads 1 --bf16 --channels-last --epochs 2 --width 32"}
 STAGES = ("collect", "advantage", "update")
 
 
@@ -33,30 +34,51 @@ def _read(run_dir: Path, name: str) -> list[float]:
     return [float(r.split(",")[1]) for r in f.read_text().splitlines() if r]
 
 
-def measure(env: str, rules: str, flags: str, iterations: int, timeout: float) -> dict:
-    """Train `iterations` batches with `flags`; steps/s and stage seconds over all but the first."""
-    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-        probe = [sys.executable, "-m", "agents.train", "ppo", "--env", env, "--rules", rules, *shlex.split(flags)]
-        # frames per batch depends on the flags: ask the parser, then train that many batches
-        from agents.train import parse_args
+def measure(env: str, rules: str, flags: str, iterations: int, timeout: float, code: Path | None = None) -> dict:
+    """Train `iterations` batches with `flags` (with the agents.train of the checkout at `code`, default this one);
+    steps/s and stage seconds over all but the first batch."""
+    from agents.train import parse_args
 
-        a = parse_args(probe[3:] + ["--run-dir", tmp])
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        base = ["ppo", "--env", env, "--rules", rules, *shlex.split(flags)]
+        a = parse_args(base + ["--run-dir", tmp])  # frames per batch follow from the flags
         fpb = a.num_envs * a.rollout_len * a.num_collectors
-        cmd = probe + ["--total-steps", str(fpb * iterations), "--eval-every", "0", "--ckpt-every", "1000000",
-                       "--no-progress", "--run-dir", tmp]
+        cmd = [sys.executable, "-m", "agents.train", *base, "--total-steps", str(fpb * iterations), "--eval-every", "0",
+               "--ckpt-every", "1000000", "--no-progress", "--run-dir", tmp]
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        env_vars = {**os.environ, "PYTHONPATH": str(code)} if code else None
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=code, env=env_vars)
         if res.returncode != 0:
             tail = (res.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise RuntimeError(f"{' '.join(cmd[3:])} failed: {tail}")
         run = Path(tmp)
-        per = {s: _read(run, f"{s}_s")[1:] for s in STAGES}
-        total = sum(sum(v) for v in per.values())
         n = fpb * (iterations - 1)
-        return {"env": env, "rules": rules, "flags": flags, "frames_per_batch": fpb, "threads": a.threads,
-                "bf16": a.bf16, "epochs": a.epochs, "width": a.width, "features": a.features,
-                "iterations_timed": iterations - 1, "steps": n, "seconds": total, "steps_per_s": n / total,
-                "share": {s: sum(per[s]) / total for s in STAGES}, "process_s": time.perf_counter() - t0}
+        if (run / "logs" / "scalars" / "time" / "update_s.csv").is_file():
+            per = {s: _read(run, f"{s}_s")[1:] for s in STAGES}
+            total = sum(sum(v) for v in per.values())
+            share = {s: sum(per[s]) / total for s in STAGES}
+        else:  # code that predates the stage timers: its per-batch steps/s
+            total = sum(fpb / v for v in _read(run, "steps_per_s")[1:])
+            share = None
+        return {"env": env, "rules": rules, "flags": flags, "code": str(code) if code else "this checkout",
+                "frames_per_batch": fpb, "threads": a.threads, "bf16": a.bf16, "epochs": a.epochs, "width": a.width,
+                "features": a.features, "arch": a.arch, "iterations_timed": iterations - 1, "steps": n, "seconds": total,
+                "steps_per_s": n / total, "share": share, "process_s": time.perf_counter() - t0}
+
+
+def markdown(doc: dict) -> str:
+    """The rows of a saved run as a table (speed-up: against the first row of the same env)."""
+    lines = [f"PPO training, rules {doc['rows'][0]['rules']}, {doc['cores']} cores, {doc['iterations'] - 1} timed batches of "
+             f"{doc['rows'][0]['frames_per_batch']:,} steps per row (first batch dropped); 1-minute load average before "
+             f"the run {doc.get('load_before', float('nan')):.2f}.", "",
+             "| env | configuration | threads | bf16 | epochs | actor | features | env steps/s | speed-up | collect | advantage | update |",
+             "|---|---|---:|---|---:|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["rows"]:
+        sh = r["share"] or {}
+        cells = " | ".join(f"{sh[k]:.0%}" if k in sh else "—" for k in STAGES)
+        lines.append(f"| {r['env']} | {r['config']} | {r['threads']} | {'on' if r['bf16'] else 'off'} | {r['epochs']} | "
+                     f"{r.get('arch', '')} | {r['features']} | {r['steps_per_s']:,.0f} | {r['speedup']:.2f}x | {cells} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
@@ -67,12 +89,21 @@ def main(argv=None) -> int:
     p.add_argument("--config", action="append", default=[], metavar="NAME=FLAGS",
                    help="extra configuration: a name and agents.train flags (repeatable)")
     p.add_argument("--no-shipped", action="store_true", help="skip the shipped configuration")
+    p.add_argument("--baseline-commit", default="", metavar="REF",
+                   help="run the shipped configuration with the code of this git commit too (a temporary worktree): "
+                        "the figure before any code change")
     p.add_argument("--no-default", action="store_true", help="skip the default configuration")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds per configuration before it is abandoned")
     p.add_argument("--json", default="", help="write the rows here (atomically)")
+    p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON as a table and exit")
     args = p.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(Path(args.markdown).read_text())), end="")
+        return 0
     if args.iterations < 2:
         p.error("--iterations must be >= 2 (the first batch is warm-up)")
+    if args.json and (Path(args.json).is_dir() or not Path(args.json).resolve().parent.is_dir()):
+        p.error(f"--json {args.json}: give a file path in an existing folder")
     configs = []
     for c in args.config:
         name, sep, flags = c.partition("=")
@@ -81,24 +112,39 @@ def main(argv=None) -> int:
         configs.append((name, flags))
     from eval.real_sim import atomic_json
 
+    load_before = os.getloadavg()[0]  # the figures assume nothing else runs: record what did
+    worktree = None
+    if args.baseline_commit:
+        worktree = Path(tempfile.mkdtemp(prefix="bench_train_base_")) / "code"
+        r = subprocess.run(["git", "worktree", "add", "--detach", str(worktree), args.baseline_commit],
+                           capture_output=True, text=True, cwd=Path(__file__).resolve().parent)
+        if r.returncode != 0:
+            p.error(f"--baseline-commit {args.baseline_commit}: {(r.stderr.strip().splitlines() or ['git failed'])[-1]}")
     rows = []
     print(f"{'env':6} {'config':12} {'steps/s':>9} {'x first':>8} {'collect':>8} {'advantage':>9} {'update':>7}  flags",
           flush=True)
-    for env in args.envs:
-        todo = ([] if args.no_shipped else [("shipped", SHIPPED.get(env, SHIPPED["env2"]))]) + \
-               ([] if args.no_default else [("default", "")]) + configs
-        base = None
-        for name, flags in todo:
-            r = measure(env, args.rules, flags, args.iterations, args.timeout)
-            r["config"] = name
-            base = base or r["steps_per_s"]
-            r["speedup"] = r["steps_per_s"] / base
-            rows.append(r)
-            sh = r["share"]
-            print(f"{env:6} {name:12} {r['steps_per_s']:9.0f} {r['speedup']:7.2f}x {sh['collect']:8.0%} "
-                  f"{sh['advantage']:9.0%} {sh['update']:7.0%}  {flags}", flush=True)
+    try:
+        for env in args.envs:
+            todo = ([("shipped@" + args.baseline_commit[:8], SHIPPED.get(env, SHIPPED["env2"]), worktree)] if worktree else []) + \
+                   ([] if args.no_shipped else [("shipped", SHIPPED.get(env, SHIPPED["env2"]), None)]) + \
+                   ([] if args.no_default else [("default", "", None)]) + [(n, f, None) for n, f in configs]
+            base = None
+            for name, flags, code in todo:
+                r = measure(env, args.rules, flags, args.iterations, args.timeout, code)
+                r["config"] = name
+                base = base or r["steps_per_s"]
+                r["speedup"] = r["steps_per_s"] / base
+                rows.append(r)
+                sh = r["share"] or {}
+                cells = " ".join(f"{sh[k]:>8.0%}" if k in sh else f"{'—':>8}" for k in STAGES)
+                print(f"{env:6} {name:12} {r['steps_per_s']:9.0f} {r['speedup']:7.2f}x {cells}  {flags}", flush=True)
+    finally:
+        if worktree:
+            subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], capture_output=True,
+                           cwd=Path(__file__).resolve().parent)
     if args.json:
-        atomic_json({"cores": os.cpu_count(), "iterations": args.iterations, "rows": rows}, args.json)
+        atomic_json({"cores": os.cpu_count(), "iterations": args.iterations, "load_before": load_before, "rows": rows},
+                    args.json)
     return 0
 
 

@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 from agents.boxes import BoxSetError, load_box_set
 from agents.policy import RULESETS, get_ruleset, make_policy
@@ -30,10 +31,13 @@ def main(argv=None) -> int:
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)}")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--out", default="", help="also write the JSON here (atomically; e.g. docs/results/cap_env2-paper.json)")
     a = p.parse_args(argv)
-    if a.episodes < 1 or a.width < 1:
-        p.error("--episodes and --width must be >= 1")
+    if a.episodes < 1 or a.width < 1 or a.max_children < 1:
+        p.error("--episodes, --width and --max-children must be >= 1")
+    if a.out and (Path(a.out).is_dir() or not Path(a.out).resolve().parent.is_dir()):
+        p.error(f"--out {a.out}: give a file path in an existing folder")
     try:
         bs = load_box_set(a.env)
         rs = get_ruleset(a.rules)
@@ -67,6 +71,10 @@ def main(argv=None) -> int:
            "search": {"mean": m, "sem": se, "boxes_mean": sum(res.boxes) / len(res.boxes), "per_episode": res.su},
            "online": {n: dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n],
                               episodes_search_worse=worse[n], per_episode=v) for n, v in res.seed_su.items()}}
+    if a.out:
+        from eval.real_sim import atomic_json
+
+        atomic_json(out, a.out)
     if a.json:
         print(json.dumps(out))
         return 0

@@ -1,0 +1,42 @@
+"""eval.learners' claims and eval.report's page: verdicts from intervals, steps-to-target from curves."""
+import numpy as np
+import pytest
+
+from eval import learners, report
+
+
+def _seed(mu, n=200, steps=100_000, curve=(), rng=np.random.default_rng(0)):
+    su = rng.normal(mu, 0.05, n).clip(0, 1).tolist()
+    return {"path": "x", "train_seed": 1, "steps": steps, "wall_s": 1.0, "device": "cpu", "curve": list(curve),
+            "env": {"su": su, "compactness": su}, "predicted": {"su": su, "compactness": su}}
+
+
+def _doc(h2rl_mu, ppo_mu, h2rl_curves, ppo_curves):
+    return {"env": "env2", "rules": "paper", "episodes": 200, "seed": 0, "su_metric": "compactness",
+            "learned": {"H2RL": [_seed(m, curve=c) for m, c in zip(h2rl_mu, h2rl_curves)],
+                        "PPO": [_seed(m, curve=c) for m, c in zip(ppo_mu, ppo_curves)]},
+            "classic": {"dblf": {"su": [0.6] * 200, "compactness": [0.65] * 200}}, "search": None}
+
+
+def test_claim_a_verdicts_follow_the_interval():
+    flat = [[(0, 0.5), (100_000, 0.6)]] * 3
+    assert learners.summarise(_doc([0.62] * 3, [0.55] * 3, flat, flat))["claims"]["a/su"]["verdict"] == "holds"
+    assert learners.summarise(_doc([0.50] * 3, [0.60] * 3, flat, flat))["claims"]["a/su"]["verdict"] == "fails"
+    s = learners.summarise(_doc([0.55, 0.60, 0.65], [0.60, 0.55, 0.65], flat, flat))["claims"]["a/su"]
+    assert s["verdict"].startswith("not shown") and s["ci95"][0] < 0 < s["ci95"][1]
+
+
+def test_claim_b_reads_steps_to_95_percent_of_ppo_final():
+    ppo = [[(20_000, 0.4), (100_000, 0.60)]] * 3  # final 0.60 -> target 0.57; half of PPO's steps: 50,000
+    fast = [[(20_000, 0.50), (40_000, 0.58), (100_000, 0.6)]] * 3
+    slow = [[(20_000, 0.50), (60_000, 0.58), (100_000, 0.6)]] * 3
+    b = learners.summarise(_doc([0.6] * 3, [0.6] * 3, fast, ppo))["claims"]["b"]
+    assert b["target_su"] == pytest.approx(0.57) and b["h2rl_steps_to_target"] == [40_000] * 3 and b["verdict"] == "holds"
+    b = learners.summarise(_doc([0.6] * 3, [0.6] * 3, slow, ppo))["claims"]["b"]
+    assert b["seeds_within_half"] == 0 and b["verdict"] == "fails"
+    md = learners.markdown(_doc([0.6] * 3, [0.6] * 3, slow, ppo), learners.summarise(_doc([0.6] * 3, [0.6] * 3, slow, ppo)))
+    assert "| H2RL | 3 |" in md and "(b): target 57.00 %" in md
+
+
+def test_docs_results_page_is_what_the_json_gives():
+    assert report.main(["--check"]) == 0, "docs/learning-results.md is stale: run python -m eval.report"
