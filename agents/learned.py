@@ -119,7 +119,7 @@ class LearnedAgent:
 
 
 def load_agent(env: str, name: str = "h2rl", checkpoint: str | os.PathLike | None = None, device: str = "cpu",
-               mask_mode: str = "env", rules: str = "literal") -> LearnedAgent:
+               mask_mode: str = "env", rules: str = "literal", feas_threshold: float = 0.5) -> LearnedAgent:
     """Load agent `name` for `env` from `checkpoint` (default: the one shipped for `rules`, else the literal-rules
     one, with a note); CheckpointError if unusable."""
     if checkpoint:
@@ -133,7 +133,7 @@ def load_agent(env: str, name: str = "h2rl", checkpoint: str | os.PathLike | Non
     want = KINDS.get(name)
     if checkpoint is None and want and ck["kind"] != want:
         raise CheckpointError(f"{path} holds a {ck['kind']} agent, expected {want}; re-export it")
-    return LearnedAgent(ck, device, mask_mode)
+    return LearnedAgent(ck, device, mask_mode, feas_threshold)
 
 
 def agent_env(box_set) -> str:
@@ -145,9 +145,10 @@ def agent_env(box_set) -> str:
     return {(20, 20, 20): "env1", (30, 30, 30): "env2"}.get(tuple(box_set.bin_size), name)
 
 
-def make_learned_policy(name: str, box_set, checkpoint=None, device: str = "cpu", mask_mode: str = "env", rules: str = "literal"):
+def make_learned_policy(name: str, box_set, checkpoint=None, device: str = "cpu", mask_mode: str = "env", rules: str = "literal",
+                        feas_threshold: float = 0.5):
     """Policy callable `(heightmaps, boxes, mask) -> actions [B, 3]` for the eval.grid registry."""
-    return load_agent(agent_env(box_set), name, checkpoint, device, mask_mode, rules)
+    return load_agent(agent_env(box_set), name, checkpoint, device, mask_mode, rules, feas_threshold)
 
 
 def make_critic(name: str, box_set, checkpoint=None, device: str = "cpu", rules: str = "literal"):

@@ -66,14 +66,18 @@ def get_ruleset(name: str) -> RuleSet:
 
 
 def make_policy(name: str, box_set: BoxSet, seed: int = 0, reading: HeuristicReading = HeuristicReading(),
-                checkpoint: str | None = None, device: str = "cpu", rules: str = "literal") -> Policy:
+                checkpoint: str | None = None, device: str = "cpu", rules: str = "literal", mask_mode: str = "env",
+                feas_threshold: float = 0.5) -> Policy:
     """Build policy ``name`` (one of POLICIES). ``seed`` seeds the policy's own randomness."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(POLICIES)}")
     if name in LEARNED_POLICIES:
         from agents import learned  # torch nets; imported only when asked for
 
-        return learned.make_learned_policy(name, box_set, checkpoint=checkpoint, device=device, rules=rules)
+        return learned.make_learned_policy(name, box_set, checkpoint=checkpoint, device=device, mask_mode=mask_mode,
+                                           rules=rules, feas_threshold=feas_threshold)
+    if mask_mode != "env":
+        raise ValueError(f"--mask {mask_mode} applies to learned policies ({', '.join(LEARNED_POLICIES)}), not {name!r}")
     if checkpoint is not None:
         raise ValueError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}), not {name!r}")
     gen = torch.Generator(device="cpu").manual_seed(int(seed) + 7919)

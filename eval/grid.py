@@ -36,6 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead-score", default="critic", choices=SCORES,
                    help="what ranks the lookahead's candidates: the critic's expected value, or (control) the share of "
                         "next boxes that fit")
+    p.add_argument("--mask", default="env", choices=("env", "predicted"),
+                   help="learned policies: block actions by the env's exact mask or by the feasibility head's prediction")
+    p.add_argument("--feas-threshold", type=float, default=0.5,
+                   help="--mask predicted: an action is allowed where P(feasible) > this (0 < t < 1)")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -47,6 +51,8 @@ def run(args) -> dict:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
+    if not 0.0 < args.feas_threshold < 1.0:
+        raise ValueError(f"--feas-threshold must be in (0, 1), got {args.feas_threshold}")
     rs = get_ruleset(args.rules)
     box_set = load_box_set(args.env)
     rules = GridRules(args.support) if args.support is not None else rs.rules
@@ -60,7 +66,7 @@ def run(args) -> dict:
             raise ValueError(f"--noise-mode must be one of {', '.join(NOISE_MODES)}, got {args.noise_mode!r}")
         reading = dataclasses.replace(reading, noise_mode=args.noise_mode)
     policy = make_policy(args.policy, box_set, seed=args.seed, reading=reading, checkpoint=args.checkpoint, device=args.device,
-                         rules=args.rules)
+                         rules=args.rules, mask_mode=args.mask, feas_threshold=args.feas_threshold)
     if args.lookahead:
         from agents.lookahead import CriticLookahead
         from agents.policy import LEARNED_POLICIES
@@ -80,6 +86,8 @@ def run(args) -> dict:
         "env": box_set.name,
         "policy": args.policy,
         "lookahead": args.lookahead,
+        "mask": args.mask,
+        "feas_threshold": args.feas_threshold if args.mask == "predicted" else None,
         "lookahead_score": args.lookahead_score if args.lookahead else None,
         "rules": rs.name,
         "support": rules.support,
@@ -106,6 +114,7 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         look = f" + lookahead {out['lookahead']} ({out['lookahead_score']})" if out["lookahead"] else ""
+        look += f", predicted mask (threshold {out['feas_threshold']})" if out["mask"] == "predicted" else ""
         print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, support {out['support']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "
               f"{out['episodes']} episodes, {out['boxes_mean']:.2f} boxes/episode, seed {out['seed']}, {out['wall_s']:.1f} s")
