@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from agents.nets import ActorNet, CriticNet
+from agents.atomic import atomic_write_text
 from agents.train import CheckpointError, atomic_save, load_checkpoint
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
@@ -188,7 +189,11 @@ def feasibility_quality(agent: LearnedAgent, env, episodes: int, seed: int, rule
     return {"precision_infeasible": tp / max(pred, 1), "recall_infeasible": tp / max(true, 1)}
 
 
-def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20_000, note: str = "") -> dict:
+CURVE_LOGS = ("eval/su.csv", "time/wall_s.csv")  # what eval.curves and eval.learners read from a run folder
+
+
+def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20_000, note: str = "",
+           logs: bool = False) -> dict:
     """Strip a run checkpoint to weights + metadata, measure its SU, write <out> and <out>.json atomically."""
     ck = load_checkpoint(src)
     small = {k: v for k, v in ck.items() if k not in ("optim", "rng")}
@@ -244,10 +249,16 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         card.update({"value_s0_mean": v0.mean().item(), "noisy_heuristic_su_mean": sum(su) / len(su),
                      "episodes": episodes, "eval_seed": seed})
     out = Path(out)
+    if logs:  # the curve logs beside the export, so the folder reads as a run folder
+        import shutil
+
+        for rel in CURVE_LOGS:
+            f = Path(src).parent / "logs" / "scalars" / rel
+            if f.is_file():
+                (out.parent / "logs" / "scalars" / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, out.parent / "logs" / "scalars" / rel)
     atomic_save(small, out)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(card, indent=1) + "\n")
-    os.replace(tmp, out.with_suffix(".json"))
+    atomic_write_text(out.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
     return card
 
 
@@ -261,9 +272,10 @@ def main(argv=None):
     e.add_argument("--episodes", type=int, default=256)
     e.add_argument("--seed", type=int, default=20_000)
     e.add_argument("--note", default="", help="how the run actually went (stops, resumes), recorded in the card")
+    e.add_argument("--logs", action="store_true", help="copy the run's curve logs (eval/su, time/wall_s) beside --out")
     a = p.parse_args(argv)
     try:
-        card = export(a.src, a.out, a.command, a.episodes, a.seed, a.note)
+        card = export(a.src, a.out, a.command, a.episodes, a.seed, a.note, a.logs)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)

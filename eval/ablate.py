@@ -141,7 +141,7 @@ def main(argv=None) -> int:
             parse_args(cmd[3:])  # bad flags fail here, before any training
             if _ckpt_step(run) < a.steps:
                 jobs.append((f"{name}/s{s}", cmd, run))
-    from eval.real_sim import atomic_json
+    from agents.atomic import atomic_json, atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -156,9 +156,7 @@ def main(argv=None) -> int:
             str(s): evaluate_run(out / name / f"s{s}", a.env, a.rules, a.eval_episodes, a.eval_seed) for s in a.seeds}}
     md = table(doc)
     atomic_json(doc, out / "ablation.json")
-    tmp = out / "ablation.md.tmp"
-    tmp.write_text(md)
-    os.replace(tmp, out / "ablation.md")
+    atomic_write_text(out / "ablation.md", md)
     print(md)
     return 0
 

@@ -228,10 +228,9 @@ def main(argv=None) -> int:
     print(f"frames with every cell exact {res['frames_all_exact_pct']:.1f} %")
     print(f"median ms/frame: render {res['ms_render']:.1f}   noise {res['ms_noise']:.1f}   perception {res['ms_perception']:.1f}")
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as fh:
-            json.dump(res, fh, indent=2)
-        os.replace(tmp, args.json)
+        from agents.atomic import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(res, indent=2))
     return 0
 
 

@@ -110,7 +110,7 @@ def main(argv=None) -> int:
         if not sep or not name:
             p.error(f"--config {c!r}: write NAME=FLAGS, e.g. \"wide=--width 64\"")
         configs.append((name, flags))
-    from eval.real_sim import atomic_json
+    from agents.atomic import atomic_json
 
     load_before = os.getloadavg()[0]  # the figures assume nothing else runs: record what did
     worktree = None

@@ -72,7 +72,7 @@ def main(argv=None) -> int:
            "online": {n: dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n],
                               episodes_search_worse=worse[n], per_episode=v) for n, v in res.seed_su.items()}}
     if a.out:
-        from eval.real_sim import atomic_json
+        from agents.atomic import atomic_json
 
         atomic_json(out, a.out)
     if a.json:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -166,7 +165,7 @@ def main(argv=None) -> int:
     if not runs or a.episodes < 1 or a.search_episodes < 0:
         p.error("give at least one --run, --episodes >= 1 and --search-episodes >= 0")
     if a.out:
-        from eval.real_sim import atomic_json
+        from agents.atomic import atomic_json, atomic_write_text
 
         out = Path(a.out)
         if out.is_dir() or not out.parent.is_dir():
@@ -177,9 +176,7 @@ def main(argv=None) -> int:
     md = markdown(doc, summary)
     if a.out:
         atomic_json(doc, out)
-        tmp = out.with_suffix(".md.tmp")
-        tmp.write_text(md)
-        os.replace(tmp, out.with_suffix(".md"))
+        atomic_write_text(out.with_suffix(".md"), md)
     print(md, end="")
     return 0
 

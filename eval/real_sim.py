@@ -40,6 +40,7 @@ import torch
 
 from agents.boxes import BoxSet, BoxSetError, Sku, load_box_set
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS, get_ruleset, make_policy
+from agents.atomic import atomic_json  # noqa: F401  (eval.real_sweep imports it from here)
 from agents.stats import mean_sem
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
@@ -617,14 +618,6 @@ def git_commit() -> str:
                               cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def atomic_json(doc: dict, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------- CLI

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -82,10 +81,9 @@ def main(argv=None) -> int:
             print(f"error: {PAGE.relative_to(ROOT)} is stale; run `python -m eval.report`", file=sys.stderr)
             return 1
         return 0
-    PAGE.parent.mkdir(parents=True, exist_ok=True)
-    tmp = PAGE.with_name(PAGE.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, PAGE)
+    from agents.atomic import atomic_write_text
+
+    atomic_write_text(PAGE, text)
     print(PAGE.relative_to(ROOT))
     return 0
 

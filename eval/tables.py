@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -171,9 +170,9 @@ def main(argv=None):
         raise SystemExit(2)
     md = markdown(res)
     if a.out:
-        tmp = Path(a.out).with_name(Path(a.out).name + ".tmp")
-        tmp.write_text(md)
-        os.replace(tmp, a.out)
+        from agents.atomic import atomic_write_text
+
+        atomic_write_text(a.out, md)
     print(json.dumps(res, indent=1, default=str) if a.json else md, end="" if not a.json else "\n")
 
 

@@ -1,0 +1,20 @@
+"""Atomic file writes: a reader (or a killed writer) sees the old file or the new one, never half of one."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file in the same folder (created if missing) and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def atomic_json(doc: dict, path: str | Path) -> None:
+    """`doc` as indented JSON (numpy scalars written as floats)."""
+    atomic_write_text(path, json.dumps(doc, indent=1, default=float) + "\n")
