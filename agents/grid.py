@@ -202,6 +202,14 @@ def feasibility_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: 
     return footprint_stats_mask(heightmaps, boxes, bin_height, support)[1]
 
 
+def inside_bin(boxes: torch.Tensor, W: int, L: int) -> torch.Tensor:
+    """Placements whose footprint lies inside the bin: bool [B, 2, W, L] (the bin's geometry alone, no heights)."""
+    fp = footprints(boxes)  # [B, 2, 2]: (w', l') per orientation
+    xs = torch.arange(W, device=boxes.device).view(1, 1, W, 1)
+    ys = torch.arange(L, device=boxes.device).view(1, 1, 1, L)
+    return (xs + fp[:, :, 0, None, None] <= W) & (ys + fp[:, :, 1, None, None] <= L)
+
+
 def flat_to_rxy(action: torch.Tensor, W: int, L: int) -> torch.Tensor:
     """Flat index a = r*W*L + x*L + y -> [.., 3] (r, x, y)."""
     r = torch.div(action, W * L, rounding_mode="floor")

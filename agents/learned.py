@@ -6,7 +6,7 @@
 
 ``mask`` is the grid's feasibility mask ([B, 2, W, L] or flat [B, 2*W*L]). With
 ``mask_mode="predicted"`` the actor's feasibility head blocks actions instead (paper section III-C);
-the env's mask is then not used.
+the env's mask is then not used, only the bin's geometry (a footprint must lie inside the bin).
 
     python -m agents.learned export RUN/checkpoint.pt --out agents/checkpoints/env1_student.pt --command "..."
 writes a small checkpoint (no optimiser state) and its JSON card with the SU it measures.
@@ -93,14 +93,17 @@ class LearnedAgent:
     @torch.no_grad()
     def act(self, heightmaps: torch.Tensor, boxes: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Greedy placement [B, 3] (r, x, y) among the allowed actions."""
-        from agents.grid import flat_to_rxy
+        from agents.grid import flat_to_rxy, inside_bin
 
         self._need_actor()
         W, L, _ = self.bin_size
         logits, feas = self.actor(heightmaps.to(self.device), boxes.to(self.device))
         if self.mask_mode == "predicted":
-            allowed = torch.sigmoid(feas) > self.feas_threshold
-            allowed[~allowed.any(1)] = True  # nothing predicted feasible: fall back to the plain policy
+            # the head's prediction blocks what depends on the heights; the bin's geometry bounds the action space
+            inside = inside_bin(boxes.to(self.device), W, L).flatten(1)
+            allowed = (torch.sigmoid(feas) > self.feas_threshold) & inside
+            none = ~allowed.any(1)
+            allowed[none] = inside[none]  # nothing predicted feasible: the plain policy over the bin
         else:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")

@@ -39,11 +39,18 @@ def test_predicted_mask_mode_uses_the_feasibility_head(tmp_path):
     agent = learned.load_agent("env1", "ppo", checkpoint=fake_checkpoint(tmp_path / "a.pt", kind="ppo"), mask_mode="predicted")
     b = PackingBatch("env1", 4, seed=0)
     b.reset()
-    allowed = agent.feasibility(b.heightmap, b.box) > 0.5
+    from agents.grid import inside_bin
+
+    inside = inside_bin(b.box, 20, 20).flatten(1)
+    allowed = (agent.feasibility(b.heightmap, b.box) > 0.5) & inside
     act = agent.act(b.heightmap, b.box)  # no env mask needed
     flat = act[:, 0] * 400 + act[:, 1] * 20 + act[:, 2]
     has = allowed.any(1)
     assert bool(allowed[torch.arange(4), flat][has].all())
+    assert bool(inside[torch.arange(4), flat].all())  # never a footprint outside the bin, predicted or not
+    # inside_bin is the bin's geometry: for a 14 x 6 box, x + 14 <= 20 at r = 0 and x + 6 <= 20 at r = 1
+    ins = inside_bin(torch.tensor([[14, 6, 8]]), 20, 20)[0]
+    assert ins[0].sum(0)[0] == 7 and ins[0].sum(1)[0] == 15 and ins[1].sum(0)[0] == 15 and ins[1].sum(1)[0] == 7
 
 
 def test_export_writes_small_checkpoint_and_card(tmp_path):
