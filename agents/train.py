@@ -148,7 +148,7 @@ def parse_args(argv=None) -> Args:
 
 def cpu_has_bf16() -> bool:
     """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX); elsewhere bf16 autocast is emulated and slower
-    than fp32 (measured: Env-2 forward + backward 230 vs 348 samples/s on an AVX512 CPU without it)."""
+    than fp32 (eval.bench_train: `--bf16` against `--no-bf16`)."""
     try:
         flags = Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -192,8 +192,8 @@ class PlacementCategorical(MaskedCategorical):
     """MaskedCategorical whose entropy is computed from the softmax probabilities.
 
     TorchRL's entropy fills masked logits with the dtype's minimum and calls exp() on them; on x86 CPUs exp() of
-    arguments under about -87 (where float32 underflows) takes a slow path, 15x slower on a [512, 1800] batch
-    (89 vs 6 ms; the distribution's forward + backward 222 vs 110 ms). Same value and gradient (to 1e-6)."""
+    arguments under about -87 (where float32 underflows) takes a slow path, an order of magnitude slower than
+    softmax on a [512, 1800] batch. Same value and gradient (to 1e-5, tests/agents/test_train.py)."""
 
     def entropy(self):
         p = self.probs

@@ -95,7 +95,8 @@ def table(doc: dict) -> str:
         runs = row["runs"]
         vol = seed_interval([r["su"] for r in runs.values()])
         cpt = seed_interval([r["compactness"] for r in runs.values()])
-        per = ", ".join(f"{100 * sum(r['su']) / len(r['su']):.2f}" for r in runs.values())
+        per = ", ".join(f"{100 * sum(r['su']) / len(r['su']):.2f}" + ("" if r["step"] >= doc["steps"] else f" ({r['step']:,} steps)")
+                        for r in runs.values())
         wall = sum(r["wall_s"] for r in runs.values()) / len(runs)
         lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {vol.fmt()} | {cpt.fmt()} | {per} | {wall:.0f} s |")
     return "\n".join(lines) + "\n"
@@ -114,6 +115,8 @@ def main(argv=None) -> int:
     p.add_argument("--eval-episodes", type=int, default=500)
     p.add_argument("--eval-seed", type=int, default=10_000, help="the training runs' evaluation seed (not 0)")
     p.add_argument("--out", required=True)
+    p.add_argument("--eval-only", action="store_true",
+                   help="evaluate the runs' checkpoints as they are (the table shows each run's steps), train nothing")
     a = p.parse_args(argv)
     rows = []
     for r in a.row or ["defaults="]:
@@ -139,7 +142,10 @@ def main(argv=None) -> int:
             run = out / name / f"s{s}"
             cmd = train_command(a, flags, s, run, threads)
             parse_args(cmd[3:])  # bad flags fail here, before any training
-            if _ckpt_step(run) < a.steps:
+            have = _ckpt_step(run)
+            if a.eval_only and have < 0:
+                p.error(f"--eval-only: no checkpoint in {run}; train it first")
+            if have < a.steps and not a.eval_only:
                 jobs.append((f"{name}/s{s}", cmd, run))
     from agents.atomic import atomic_json, atomic_write_text
 

@@ -143,8 +143,9 @@ def main(argv=None) -> int:
             subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], capture_output=True,
                            cwd=Path(__file__).resolve().parent)
     if args.json:
-        atomic_json({"cores": os.cpu_count(), "iterations": args.iterations, "load_before": load_before, "rows": rows},
-                    args.json)
+        cmd = "python -m eval.bench_train " + shlex.join(sys.argv[1:] if argv is None else argv)
+        atomic_json({"command": cmd, "cores": os.cpu_count(), "iterations": args.iterations, "load_before": load_before,
+                     "rows": rows}, args.json)
     return 0
 
 

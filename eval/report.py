@@ -46,8 +46,9 @@ def render(results: Path = RESULTS) -> str:
            "that wrote its file. Method notes: [learning.md](learning.md).", ""]
     f = results / "bench_train.json"
     if f.is_file():
-        out += ["## Training throughput", "", "`python -m eval.bench_train --json docs/results/bench_train.json`", "",
-                bench_train.markdown(_load(f))]
+        doc = _load(f)
+        out += ["## Training throughput", "", f"`{doc.get('command', 'python -m eval.bench_train')}`", "",
+                bench_train.markdown(doc)]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
@@ -62,11 +63,16 @@ def render(results: Path = RESULTS) -> str:
                 + " ".join(f"--run {k}={','.join(s['path'] for s in v)}" for k, v in doc["learned"].items())
                 + f" --episodes {doc['episodes']} --seed {doc['seed']} --out {f.relative_to(ROOT)}`", "",
                 learners.markdown(doc, learners.summarise(doc))]
+        png = f.with_name(f.name.replace("learners_", "curves_").replace(".json", ".png"))
+        if png.is_file():
+            out += [f"Training curves (`python -m eval.curves`, mean over seeds, band: range of the seeds): "
+                    f"![curves](results/{png.name})", ""]
     for f in sorted(results.glob("cap_*.json")):
         doc = _load(f)
         out += [f"## Offline search yardstick: {doc['env']}, rules {doc['rules']}", "",
                 f"`python -m eval.cap --env {doc['env']} --rules {doc['rules']} --episodes {doc['episodes']} --seed {doc['seed']} "
-                f"--width {doc['width']} --max-children {doc['max_children']} --policies {' '.join(doc['online'])} --json`", "",
+                f"--width {doc['width']} --max-children {doc['max_children']} --policies {' '.join(doc['online'])} "
+                f"--out {f.relative_to(ROOT)}`", "",
                 _cap_table(doc)]
     return "\n".join(out).rstrip() + "\n"
 
