@@ -217,17 +217,14 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
     rules = GridRules(support=targs.get("support", 0.9))  # the grid the run trained on
     card["support"] = rules.support
     if agent.actor is not None:
-        import math
-
         from agents.boxes import load_box_set
         from agents.policy import evaluate
+        from agents.stats import mean_sem
 
         t0 = time.perf_counter()
         bs = load_box_set(ck["env"])
         res = evaluate(agent, bs, episodes, seed=seed, rules=rules)
-        su = res.su
-        m = sum(su) / len(su)
-        sem = math.sqrt(sum((v - m) ** 2 for v in su) / (len(su) - 1) / len(su))
+        m, sem = mean_sem(res.su)
         agent.mask_mode = "predicted"
         su_p = evaluate_su(agent, ck["env"], episodes, seed, rules=rules)
         agent.mask_mode = "env"

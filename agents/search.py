@@ -88,11 +88,11 @@ def _unique_rows(x: torch.Tensor):
     return x[first], first
 
 
-def _episode(seq: torch.Tensor, seeds: list[list[torch.Tensor]], bin_size, rules: GridRules, width: int,
-             max_children: int) -> tuple[int, int, int]:
-    """(best volume, boxes it placed, index of the seed that found it or -1 for the search) of one episode."""
+def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]], bin_size, rules: GridRules,
+             width: int, max_children: int) -> tuple[int, int, int]:
+    """(best volume, boxes it placed, index of the seed that found it or -1 for the search) of one episode;
+    vols[k]: the volume of the sequence's first k boxes."""
     W, L, H = bin_size
-    vols = [0] + seq.prod(1).cumsum(0).tolist()  # volume after k boxes
     best_k, src = 0, -1
     for i, t in enumerate(seeds):
         if len(t) > best_k:
@@ -154,11 +154,11 @@ def oracle_search(box_set: BoxSet | str, episodes: int, seed: int = 0, rules: Gr
     for e in range(episodes):
         seq, _ = stream.boxes(torch.full((k_max,), e), torch.arange(k_max))
         seeds = [tr[n][e] for n in names]
-        v, k, src = _episode(seq, seeds, bs.bin_size, rules, width, max(width, max_children))
+        vols = [0] + seq.prod(1).cumsum(0).tolist()  # volume after k boxes
+        v, k, src = _episode(seq, vols, seeds, bs.bin_size, rules, width, max(width, max_children))
         res.su.append(v / (W * L * H))
         res.boxes.append(k)
         res.source.append(names[src] if src >= 0 else "search")
-        vols = [0] + seq.prod(1).cumsum(0).tolist()
         for n, t in zip(names, seeds):
             res.seed_su[n].append(vols[len(t)] / (W * L * H))
         if progress is not None:
