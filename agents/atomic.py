@@ -18,3 +18,26 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_json(doc: dict, path: str | Path) -> None:
     """`doc` as indented JSON (numpy scalars written as floats)."""
     atomic_write_text(path, json.dumps(doc, indent=1, default=float) + "\n")
+
+
+class JsonLines:
+    """Append-only JSON lines: each record goes out in one ``write`` of a whole line, so a killed writer leaves
+    only complete lines. The file is truncated when opened."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+
+    def write(self, record: dict) -> None:
+        os.write(self._fd, (json.dumps(record, separators=(",", ":")) + "\n").encode())
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -81,7 +81,7 @@ class BoxSet:
         return min(self.sides[0]) * min(self.sides[1]) * min(self.sides[2])
 
 
-BUILTIN = ("env1", "env2", "env2r")
+BUILTIN = ("env1", "env2", "env2r", "zhao-rs")
 
 
 def _err(src: str, what: str) -> BoxSetError:

@@ -32,6 +32,7 @@ class StepResult:
     reward: torch.Tensor
     feasible: torch.Tensor
     terminated: torch.Tensor
+    z: torch.Tensor | None = None  # resting height of each placed box in cells (undefined where not feasible)
 
 
 class PackingBatch:
@@ -92,10 +93,10 @@ class PackingBatch:
         # the others are ended episodes whose mask is cleared or reset right after.
         full = 2 * idx.numel() >= self.B
         h, box = (self.heightmap, self.box) if full else (self.heightmap[idx], self.box[idx])
-        if grid_kernel.active(self.device) == "cpp":
+        if grid_kernel.active(self.device) == "cpp" and self.rules.plain:
             z, _, mask, anyf = grid_kernel.footprint_mask(h, box, self.H, self.rules.support)
         else:
-            stats, mask = footprint_stats_mask(h, box, self.H, self.rules.support)
+            stats, mask = footprint_stats_mask(h, box, self.H, self.rules)
             z, anyf = stats.z, mask.flatten(1).any(1)
         if full:
             self.mask, self._z = mask, z
@@ -109,7 +110,7 @@ class PackingBatch:
         n = idx.numel()
         cands = torch.cat([self.box[idx, None], self.waiting[idx]], 1).reshape(-1, 3)
         maps = self.heightmap[idx].repeat_interleave(self.k_buffer + 1, 0)
-        return feasibility_mask(maps, cands, self.H, self.rules.support).reshape(n, self.k_buffer + 1, 2, self.W, self.L)
+        return feasibility_mask(maps, cands, self.H, self.rules).reshape(n, self.k_buffer + 1, 2, self.W, self.L)
 
     def _any_feasible(self, idx: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
         """Whether slots idx have a feasible placement for any candidate; `current`: for the current box."""
@@ -163,7 +164,8 @@ class PackingBatch:
         inrange = (r >= 0) & (r <= 1) & (x >= 0) & (x < self.W) & (y >= 0) & (y < self.L)
         rc, xc, yc = r.clamp(0, 1), x.clamp(0, self.W - 1), y.clamp(0, self.L - 1)
         feasible = inrange & self.mask[ar, rc, xc, yc]
-        top = self._z[ar, rc, xc, yc].long() + self.box[:, 2]  # resting z from the mask pass, + d
+        z = self._z[ar, rc, xc, yc].long()  # resting z from the mask pass
+        top = z + self.box[:, 2]
         rxy = torch.stack([rc, xc, yc], 1)
         if grid_kernel.active(self.device) == "cpp" and self.heightmap.is_contiguous():
             grid_kernel.place_(self.heightmap, self.box, rxy, top, feasible)
@@ -182,4 +184,4 @@ class PackingBatch:
         ended = terminated.nonzero(as_tuple=True)[0]
         if ended.numel():
             self.mask[ended] = False
-        return StepResult(reward, feasible, terminated)
+        return StepResult(reward, feasible, terminated, z)

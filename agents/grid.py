@@ -3,8 +3,10 @@
 State: an integer heightmap [B, W, L] (0 = bin floor) and the arriving box (w, l, d) in cells.
 Action (r, x, y): r = 1 swaps w and l (90 deg about z); (x, y) is the footprint's corner cell.
 The box rests at z = max height under its footprint. A placement is feasible iff the footprint
-is inside the bin, z + d <= H, and at least ``support`` (default 0.9) of the footprint cells
-are at height z.
+is inside the bin, z + d <= H, and the rule set's support test passes (``GridRules``): the
+paper's test asks that at least ``support`` (default 0.9) of the footprint cells are at height z;
+``feasibility="zhao2021"`` is the corner-and-area test of Zhao et al. 2021 (``zhao2021_ok``).
+``rotation=False`` blocks r = 1.
 
 Everything here is vectorised over the batch and runs on CPU or CUDA. Footprint statistics
 (max height and how many cells reach it) come from separable sliding windows with doubling
@@ -21,7 +23,11 @@ import torch
 from agents import grid_kernel
 
 __all__ = [
+    "FEASIBILITY",
     "GridRules",
+    "as_rules",
+    "zhao2021_ok",
+    "corner_heights",
     "FootprintStats",
     "footprints",
     "footprint_stats",
@@ -35,18 +41,37 @@ __all__ = [
 ]
 
 
+FEASIBILITY = ("support", "zhao2021")
+
+
 @dataclass(frozen=True)
 class GridRules:
     """The rule set of the grid.
 
-    support: minimum fraction of footprint cells at the resting height z (paper: 0.9).
+    support: minimum fraction of footprint cells at the resting height z (paper: 0.9); used by
+    ``feasibility="support"``. feasibility: ``support`` (the H2RL paper's test) or ``zhao2021``
+    (Zhao et al. 2021, ``zhao2021_ok``; ``support`` is then unused). rotation: whether r = 1 is allowed.
     """
 
     support: float = 0.9
+    feasibility: str = "support"
+    rotation: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.support <= 1.0:
             raise ValueError(f"support must be in (0, 1], got {self.support}")
+        if self.feasibility not in FEASIBILITY:
+            raise ValueError(f"feasibility must be one of {', '.join(FEASIBILITY)}, got {self.feasibility!r}")
+
+    @property
+    def plain(self) -> bool:
+        """The paper's support test with rotation: the case the compiled kernel decides alone."""
+        return self.feasibility == "support" and self.rotation
+
+
+def as_rules(rules: "GridRules | float") -> GridRules:
+    """A GridRules from a GridRules or a bare support ratio (the paper's test with that ratio)."""
+    return rules if isinstance(rules, GridRules) else GridRules(support=float(rules))
 
 
 @dataclass
@@ -151,13 +176,18 @@ def footprint_stats(heightmaps: torch.Tensor, boxes: torch.Tensor) -> FootprintS
     return _footprint_stats_torch(heightmaps, boxes)
 
 
-def footprint_stats_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int, support: float = 0.9):
-    """``(footprint_stats(...), feasibility_mask(...))`` in one pass."""
+def footprint_stats_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int,
+                         support: "GridRules | float" = 0.9):
+    """``(footprint_stats(...), feasibility_mask(...))`` in one pass. support: the rules or a support ratio."""
     _check(heightmaps, boxes)
+    rules = as_rules(support)
     if grid_kernel.active(heightmaps.device) == "cpp":
-        return _kernel_stats(heightmaps, boxes, bin_height, support)
-    stats = _footprint_stats_torch(heightmaps, boxes)
-    return stats, mask_from_stats(stats, boxes, bin_height, support)
+        stats, mask = _kernel_stats(heightmaps, boxes, bin_height, rules.support)
+        if rules.plain:
+            return stats, mask
+    else:
+        stats = _footprint_stats_torch(heightmaps, boxes)
+    return stats, mask_from_stats(stats, boxes, bin_height, rules, heightmaps)
 
 
 def _footprint_stats_torch(heightmaps: torch.Tensor, boxes: torch.Tensor) -> FootprintStats:
@@ -185,19 +215,69 @@ def _footprint_stats_torch(heightmaps: torch.Tensor, boxes: torch.Tensor) -> Foo
     )
 
 
-def mask_from_stats(stats: FootprintStats, boxes: torch.Tensor, bin_height: int, support: float) -> torch.Tensor:
+def corner_heights(heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Heights under the footprint's four corner cells: int16 [B, 2, 4, W, L] in the order (x, y), (x+w'-1, y),
+    (x, y+l'-1), (x+w'-1, y+l'-1). Corners that leave the bin are clamped to its edge (those entries are
+    outside the bin anyway); a footprint one cell wide has coinciding corners, each counted."""
+    B, W, L = heightmaps.shape
+    fp = footprints(boxes)  # [B, 2, 2]
+    dev = heightmaps.device
+    h = heightmaps.to(torch.int16)
+    xs = torch.arange(W, device=dev).view(1, 1, W)
+    ys = torch.arange(L, device=dev).view(1, 1, L)
+    x2 = (xs + fp[:, :, 0, None] - 1).clamp(max=W - 1)  # [B, 2, W]
+    y2 = (ys + fp[:, :, 1, None] - 1).clamp(max=L - 1)  # [B, 2, L]
+    bi = torch.arange(B, device=dev).view(B, 1, 1, 1)
+    x0, y0 = xs.expand(B, 2, W), ys.expand(B, 2, L)
+    out = [h[bi, xa[:, :, :, None], ya[:, :, None, :]] for xa, ya in ((x0, y0), (x2, y0), (x0, y2), (x2, y2))]
+    return torch.stack(out, 2)
+
+
+def zhao2021_ok(z: torch.Tensor, count: torch.Tensor, area: torch.Tensor, corners: torch.Tensor) -> torch.Tensor:
+    """The support test of Zhao et al. 2021 (alexfrom0815/Online-3D-BPP-DRL, ``envs/bpp0/space.py``,
+    ``Space.check_box``), entry for entry; all int tensors broadcast to one shape.
+
+    z: the footprint's maximum height; count: its cells at z; area: footprint cells; corners: [..., 4, ...]
+    stacked on dim -3 (``corner_heights``). With rm the highest corner and sc the corners at rm: sc >= 3, and
+    count / area > 0.95, or rm == z with sc == 3 and count / area > 0.85, or rm == z with sc == 4 and
+    count / area > 0.50. The shares are compared exactly in integers (count * 100 > 95 * area, ...), which
+    equals the code's float division for every footprint up to 2**20 cells."""
+    rm = corners.amax(-3)
+    sc = (corners == rm.unsqueeze(-3)).sum(-3)
+    z, count, area = z.to(torch.int32), count.to(torch.int32), area.to(torch.int32)
+    top = rm.to(torch.int32) == z
+    return (sc >= 3) & ((count * 100 > area * 95) | (top & (sc == 3) & (count * 100 > area * 85))
+                        | (top & (sc == 4) & (count * 2 > area)))
+
+
+def mask_from_stats(stats: FootprintStats, boxes: torch.Tensor, bin_height: int, support: "GridRules | float",
+                    heightmaps: torch.Tensor | None = None) -> torch.Tensor:
+    """Feasible placements from footprint statistics. heightmaps: needed by ``feasibility="zhao2021"``."""
+    rules = as_rules(support)
     fp = footprints(boxes)
-    area = (fp[..., 0] * fp[..., 1]).to(torch.float64)  # [B, 2]
-    need = torch.ceil(area * support - 1e-9).to(torch.int16)[..., None, None]  # count may be uint8: compare in int16
     d = boxes[:, 2].to(torch.int16)[:, None, None, None]
-    return stats.inside & (stats.z.to(torch.int16) + d <= bin_height) & (stats.count.to(torch.int16) >= need)
+    ok = stats.inside & (stats.z.to(torch.int16) + d <= bin_height)
+    if rules.feasibility == "support":
+        area = (fp[..., 0] * fp[..., 1]).to(torch.float64)  # [B, 2]
+        need = torch.ceil(area * rules.support - 1e-9).to(torch.int16)[..., None, None]  # count may be uint8: int16
+        ok = ok & (stats.count.to(torch.int16) >= need)
+    else:
+        if heightmaps is None:
+            raise ValueError("feasibility zhao2021 reads the corner heights: pass heightmaps to mask_from_stats")
+        area = (fp[..., 0] * fp[..., 1])[..., None, None]
+        ok = ok & zhao2021_ok(stats.z, stats.count, area, corner_heights(heightmaps, boxes))
+    if not rules.rotation:
+        ok[:, 1] = False
+    return ok
 
 
-def feasibility_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int, support: float = 0.9) -> torch.Tensor:
+def feasibility_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int,
+                     support: "GridRules | float" = 0.9) -> torch.Tensor:
     """Feasible placements: bool [B, 2, W, L]; entry [b, r, x, y] is box b at rotation r, corner (x, y).
 
     heightmaps: int [B, W, L] in cells; boxes: int [B, 3] (w, l, d); bin_height: H in cells;
-    support: minimum fraction of footprint cells at the resting height.
+    support: the rules (``GridRules``), or a bare ratio: the minimum fraction of footprint cells at the
+    resting height.
     """
     return footprint_stats_mask(heightmaps, boxes, bin_height, support)[1]
 

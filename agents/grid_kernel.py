@@ -16,6 +16,7 @@ import hashlib
 import os
 import platform
 import sys
+import time
 import threading
 from pathlib import Path
 
@@ -41,8 +42,10 @@ def mode() -> str:
 
 
 def _cpu_tag() -> str:
-    """Key of one build: the source, the CPU's feature flags (the build uses -march=native), and the Python
-    environment, so a cache shared by machines or venvs never loads, or rebuilds over, another's library."""
+    """Key of one build: the source (its bytes and where it lives: torch rebuilds when the path in its build file
+    changes, so two checkouts sharing one folder would rebuild over each other), the CPU's feature flags (the build
+    uses -march=native), and the Python environment, so a cache shared by machines, venvs or checkouts never
+    loads, or rebuilds over, another's library."""
     flags = ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -51,9 +54,12 @@ def _cpu_tag() -> str:
                 break
     except OSError:
         pass
-    key = "|".join([SOURCE.read_bytes().hex(), flags, platform.machine(), torch.__version__, torch.__file__,
+    key = "|".join([SOURCE.read_bytes().hex(), str(SOURCE.resolve()), flags, platform.machine(), torch.__version__, torch.__file__,
                     sys.version, sys.prefix])
     return hashlib.sha1(key.encode()).hexdigest()[:12]
+
+
+STALE_LOCK_S = 600  # a build takes ~20 s; a lock this old belongs to a build that was killed
 
 
 def build_dir() -> Path:
@@ -69,6 +75,13 @@ def _load():
     if not (d / f"{name}.so").is_file():
         print(f"boxtwin: building the grid's CPU kernel once (~20 s) in {d}", file=sys.stderr, flush=True)
     d.mkdir(parents=True, exist_ok=True)
+    lock = d / "lock"  # torch's build lock; a build killed midway leaves it, and every later load would wait forever
+    try:
+        if time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            print(f"boxtwin: removing a stale build lock ({lock}, left by a killed build)", file=sys.stderr, flush=True)
+            lock.unlink(missing_ok=True)
+    except FileNotFoundError:
+        pass
     return load(
         name, [str(SOURCE)], build_directory=str(d), verbose=False,
         extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],

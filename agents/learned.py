@@ -91,8 +91,9 @@ class LearnedAgent:
         return torch.sigmoid(self.actor(heightmaps.to(self.device), boxes.to(self.device))[1])
 
     @torch.no_grad()
-    def act(self, heightmaps: torch.Tensor, boxes: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Greedy placement [B, 3] (r, x, y) among the allowed actions."""
+    def act(self, heightmaps: torch.Tensor, boxes: torch.Tensor, mask: torch.Tensor | None = None,
+            rotation: bool = True) -> torch.Tensor:
+        """Greedy placement [B, 3] (r, x, y) among the allowed actions; rotation False: r = 0 only (predicted mask)."""
         from agents.grid import flat_to_rxy, inside_bin
 
         self._need_actor()
@@ -101,6 +102,8 @@ class LearnedAgent:
         if self.mask_mode == "predicted":
             # the head's prediction blocks what depends on the heights; the bin's geometry bounds the action space
             inside = inside_bin(boxes.to(self.device), W, L).flatten(1)
+            if not rotation:
+                inside[:, W * L:] = False
             allowed = (torch.sigmoid(feas) > self.feas_threshold) & inside
             none = ~allowed.any(1)
             allowed[none] = inside[none]  # nothing predicted feasible: the plain policy over the bin
@@ -114,7 +117,7 @@ class LearnedAgent:
     def __call__(self, *a):
         """policy(batch: PackingBatch) as agents.policy expects, or policy(heightmaps, boxes, mask)."""
         if len(a) == 1:
-            return self.act(a[0].heightmap, a[0].box, a[0].mask)
+            return self.act(a[0].heightmap, a[0].box, a[0].mask, rotation=a[0].rules.rotation)
         return self.act(*a)
 
     def _need_actor(self):
@@ -214,8 +217,10 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
     from agents.grid import GridRules
 
     targs = ck.get("args", {})
-    rules = GridRules(support=targs.get("support", 0.9))  # the grid the run trained on
+    rules = GridRules(support=targs.get("support", 0.9), feasibility=targs.get("feasibility", "support"),
+                      rotation=targs.get("rotation", "on") == "on")  # the grid the run trained on
     card["support"] = rules.support
+    card["feasibility"], card["rotation"] = rules.feasibility, "on" if rules.rotation else "off"
     if agent.actor is not None:
         from agents.boxes import load_box_set
         from agents.policy import evaluate

@@ -17,7 +17,7 @@ import itertools
 
 import torch
 
-from agents.grid import feasibility_mask, flat_to_rxy, place
+from agents.grid import GridRules, as_rules, feasibility_mask, flat_to_rxy, place
 
 
 SCORES = ("critic", "fits")
@@ -34,12 +34,12 @@ class CriticLookahead:
     """Policy that re-ranks an agent's top-``k`` feasible placements by the critic's expected after-state value.
 
     agent: an ``agents.learned.LearnedAgent`` with an actor; box_set: the catalogue the next box comes from;
-    k: candidates per step (>= 1; 1 is the agent's own greedy choice); support: the rules' support ratio used to
+    k: candidates per step (>= 1; 1 is the agent's own greedy choice); support: the grid's rules (``GridRules``, or a bare support ratio) used to
     judge whether a next box fits; score: "critic" (the expected critic value) or "fits" (the share of next boxes
     that fit, no critic: the control that shows what the critic adds); chunk: after-state maps scored per call.
     """
 
-    def __init__(self, agent, box_set, k: int = 16, support: float = 0.9, score: str = "critic", chunk: int = 4096):
+    def __init__(self, agent, box_set, k: int = 16, support: GridRules | float = 0.9, score: str = "critic", chunk: int = 4096):
         if k < 1:
             raise ValueError(f"lookahead k must be >= 1, got {k}")
         if score not in SCORES:
@@ -47,7 +47,7 @@ class CriticLookahead:
         self.score = score
         if agent.actor is None:
             raise ValueError("lookahead needs an agent with an actor (a student or ppo checkpoint), not a teacher")
-        self.agent, self.k, self.support, self.chunk = agent, int(k), float(support), int(chunk)
+        self.agent, self.k, self.support, self.chunk = agent, int(k), as_rules(support), int(chunk)
         self.W, self.L, self.H = box_set.bin_size
         self.next = next_boxes(box_set).to(agent.device)
 

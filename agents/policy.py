@@ -6,6 +6,8 @@ come from ``agents.learned``.
 """
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -56,13 +58,22 @@ RULESETS = {
                        "support 0.9, row scan, shift 0-3 executed as is, SU = volume / bin volume"),
     "paper": RuleSet("paper", GridRules(0.5), HeuristicReading(noise_mode="inside", shift_min=1), "compactness",
                      "support 0.5, row scan, shift 1-3 clamped inside the bin, SU = volume / (W*L*stack height)"),
+    # Zhao et al. 2021's own test (agents.grid.zhao2021_ok); its corner test rejects most shifted decisions, so the
+    # noisy heuristic keeps the unshifted one where the shift is infeasible
+    "zhao2021": RuleSet("zhao2021", GridRules(feasibility="zhao2021"), HeuristicReading(noise_mode="fallback", shift_min=1),
+                        "volume", "Zhao et al. 2021 corner-and-area support test (envs/bpp0/space.py, Space.check_box), "
+                        "SU = volume / bin volume"),
 }
 
 
-def get_ruleset(name: str) -> RuleSet:
+def get_ruleset(name: str, rotation: bool | None = None) -> RuleSet:
+    """Rule set `name` (one of RULESETS); rotation: override whether r = 1 is allowed (None: the set's own)."""
     if name not in RULESETS:
         raise ValueError(f"unknown rule set {name!r}: choose one of {', '.join(RULESETS)}")
-    return RULESETS[name]
+    rs = RULESETS[name]
+    if rotation is not None and rotation != rs.rules.rotation:
+        rs = dataclasses.replace(rs, rules=dataclasses.replace(rs.rules, rotation=rotation))
+    return rs
 
 
 def make_policy(name: str, box_set: BoxSet, seed: int = 0, reading: HeuristicReading = HeuristicReading(),
@@ -83,7 +94,7 @@ def make_policy(name: str, box_set: BoxSet, seed: int = 0, reading: HeuristicRea
     gen = torch.Generator(device="cpu").manual_seed(int(seed) + 7919)
 
     def run(b: PackingBatch) -> torch.Tensor:
-        s = b.rules.support
+        s = b.rules
         if name == "heuristic":
             return H.heuristic(b.heightmap, b.box, b.H, s, mask=b.mask, scan=reading.scan)[0]
         if name == "noisy-heuristic":
@@ -135,8 +146,13 @@ class EvalResult:
 
 
 def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rules: GridRules = GridRules(),
-             batch_size: int = 256, device: str = "cpu", progress=None) -> EvalResult:
-    """Run ``episodes`` episodes (ids 0..episodes-1 under ``seed``) and collect SU and box counts."""
+             batch_size: int = 256, device: str = "cpu", progress=None, trace=None) -> EvalResult:
+    """Run ``episodes`` episodes (ids 0..episodes-1 under ``seed``) and collect SU and box counts.
+
+    trace: a callable given one dict per episode, in episode order: the arriving boxes ``[w, l, d]`` in cells
+    (the last one is the box that ended the episode where nothing fits it), each decision ``[r, x, y, z]`` as
+    executed (z = the resting height; ``null`` where the decision was infeasible, which ends the episode),
+    ``end`` (``no_fit`` | ``infeasible``), and the episode's SU."""
     import time
 
     B = max(1, min(batch_size, episodes))
@@ -149,16 +165,24 @@ def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rule
     done = 0
     steps = 0
     t0 = time.perf_counter()
+    tracer = _Tracer(trace, batch, seed, rules) if trace is not None else None
     while done < episodes:
-        res = batch.step(policy(batch))
+        actions = policy(batch)
+        if tracer is not None:
+            tracer.before(actions, active)
+        res = batch.step(actions)
         steps += int(active.sum())
         ended = res.terminated & active
+        if tracer is not None:
+            tracer.after(res, active, ended)
         if ended.any():
             idx = ended.nonzero(as_tuple=True)[0]
             top = batch.heightmap[idx].flatten(1).amax(1).clamp(min=1).double()
             cpt = (batch.placed_volume[idx].double() / (batch.W * batch.L * top)).tolist()
             for e, s, n, c in zip(batch.episode[idx].tolist(), batch.su[idx].tolist(), batch.n_placed[idx].tolist(), cpt):
                 su[e], nbox[e], comp[e] = s, n, c
+                if tracer is not None:
+                    tracer.finish(e, s)
             done += idx.numel()
             if progress is not None:
                 progress.update(idx.numel())
@@ -172,3 +196,46 @@ def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rule
                 batch.reset(w)
             active[stop] = False
     return EvalResult(su, nbox, comp, time.perf_counter() - t0, steps)
+
+
+class _Tracer:
+    """Collects each episode's boxes and decisions for ``evaluate(trace=...)`` and hands them on in episode order."""
+
+    def __init__(self, sink, batch: PackingBatch, seed: int, rules: GridRules):
+        self.sink, self.batch = sink, batch
+        self.head = {"box_set": batch.box_set.name, "bin": list(batch.box_set.bin_size), "seed": int(seed),
+                     "feasibility": rules.feasibility, "rotation": "on" if rules.rotation else "off"}
+        if rules.feasibility == "support":
+            self.head["support"] = rules.support
+        self.open: dict[int, dict] = {}
+        self.ready: dict[int, dict] = {}
+        self.next = 0
+
+    def _rec(self, e: int) -> dict:
+        return self.open.setdefault(e, {"boxes": [], "decisions": []})
+
+    def before(self, actions, active):
+        self.boxes = self.batch.box.tolist()
+        self.actions = actions.tolist()
+        self.episodes = self.batch.episode.tolist()
+
+    def after(self, res, active, ended):
+        z = res.z.tolist()
+        feas = res.feasible.tolist()
+        for b in active.nonzero(as_tuple=True)[0].tolist():
+            rec = self._rec(self.episodes[b])
+            rec["boxes"].append(self.boxes[b])
+            r, x, y = (int(v) for v in self.actions[b])
+            rec["decisions"].append([r, x, y, z[b] if feas[b] else None])
+            if bool(ended[b]):
+                rec["end"] = "infeasible" if not feas[b] else "no_fit"
+                if feas[b]:
+                    rec["boxes"].append(self.batch.box[b].tolist())
+
+    def finish(self, e: int, su: float):
+        rec = self.open.pop(e)
+        self.ready[e] = {"episode": e, **self.head, "su": su, "end": rec["end"], "boxes": rec["boxes"],
+                         "decisions": rec["decisions"]}
+        while self.next in self.ready:
+            self.sink(self.ready.pop(self.next))
+            self.next += 1

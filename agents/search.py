@@ -58,7 +58,7 @@ def trajectories(policy, box_set: BoxSet, episodes: int, seed: int, rules: GridR
     return out
 
 
-def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, support: float) -> torch.Tensor:
+def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules) -> torch.Tensor:
     """Volume the best of the greedy rollouts adds to each map h [n, W, L] placing boxes seq [K, 3] in order
     (each rollout stops at its first box that fits nowhere)."""
     best = torch.zeros(h.shape[0], dtype=torch.long)
@@ -67,13 +67,13 @@ def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, support: float) 
         vol = torch.zeros(h.shape[0], dtype=torch.long)
         for box in seq:
             bx = box.expand(cur.shape[0], 3).contiguous()
-            _, mask = footprint_stats_mask(cur, bx, H, support)
+            _, mask = footprint_stats_mask(cur, bx, H, rules)
             fits = mask.flatten(1).any(1)
             if not bool(fits.all()):
                 cur, bx, mask, idx = cur[fits], bx[fits], mask[fits], idx[fits]
             if idx.numel() == 0:
                 break
-            act, _ = choose(cur, bx, H, support, mask=mask)
+            act, _ = choose(cur, bx, H, rules, mask=mask)
             cur = place(cur, bx, act)[0]
             vol[idx] += int(box.prod())
         best = torch.maximum(best, vol)
@@ -101,7 +101,7 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
     for k in range(seq.shape[0]):
         box = seq[k]
         boxes = box.expand(h.shape[0], 3).contiguous()
-        stats, mask = footprint_stats_mask(h, boxes, H, rules.support)
+        stats, mask = footprint_stats_mask(h, boxes, H, rules)
         children = []
         if mask.any():
             area = footprints(boxes).prod(-1)[:, :, None, None]
@@ -116,7 +116,7 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
             break
         child, _ = _unique_rows(torch.cat(children))
         # every child has placed boxes 0..k; complete it on the known rest of the sequence
-        value = vols[k + 1] + _rollout_volume(child, seq[k + 1:], H, rules.support)
+        value = vols[k + 1] + _rollout_volume(child, seq[k + 1:], H, rules)
         top_v = int(value.max())
         if top_v > vols[best_k]:
             best_k = next(j for j in range(len(vols)) if vols[j] == top_v)
@@ -124,7 +124,7 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
         if k + 1 >= seq.shape[0]:
             break
         nxt = seq[k + 1].expand(child.shape[0], 3).contiguous()
-        live = footprint_stats_mask(child, nxt, H, rules.support)[1].flatten(1).any(1)
+        live = footprint_stats_mask(child, nxt, H, rules)[1].flatten(1).any(1)
         if not live.any():
             break
         order = torch.argsort(value.masked_fill(~live, -1), descending=True, stable=True)

@@ -46,8 +46,10 @@ ALGOS = ("teacher", "student", "ppo")
 class Args:
     algo: str = "ppo"  # teacher | student | ppo
     env: str = "env1"  # box set: env1 | env2 | env2r | PATH
-    rules: str = "default"  # rule set: default (= literal) or paper sets support and noise; other names are labels
+    rules: str = "default"  # rule set: default (= literal), paper or zhao2021 set the grid and noise; other names are labels
     support: float = 0.9  # minimum support ratio of a placement (paper: 0.9); --rules paper: 0.5
+    feasibility: str = "support"  # support test (agents.grid.FEASIBILITY): support | zhao2021; --rules zhao2021 sets it
+    rotation: str = "on"  # on | off: whether a box may turn 90 deg about z
     seed: int = 1
     total_steps: int = 2_000_000  # env steps (frames) to train for
     num_envs: int = 128  # batched envs per collector
@@ -102,17 +104,23 @@ def parse_args(argv=None) -> Args:
     ns = p.parse_args(argv)
     args = Args(**vars(ns))
     given = {a.split("=")[0] for a in (sys.argv[1:] if argv is None else argv) if a.startswith("--")}
-    if args.rules in ("paper", "literal"):  # a named rule set (agents.policy.RULESETS) fixes the grid and the noise
-        from agents.policy import get_ruleset
+    from agents.policy import RULESETS
 
-        rs = get_ruleset(args.rules)
-        want = {"support": rs.rules.support, "noise_mode": rs.reading.noise_mode, "shift_min": rs.reading.shift_min}
+    if args.rules in RULESETS:  # a named rule set fixes the grid and the noise
+        rs = RULESETS[args.rules]
+        want = {"support": rs.rules.support, "feasibility": rs.rules.feasibility, "noise_mode": rs.reading.noise_mode,
+                "shift_min": rs.reading.shift_min}
         for k, v in want.items():
             if "--" + k.replace("_", "-") in given and getattr(args, k) != v:
                 p.error(f"--rules {args.rules} fixes --{k.replace('_', '-')} {v}; drop the flag or use another --rules label")
             setattr(args, k, v)
+    from agents.grid import FEASIBILITY
     from agents.heuristics import NOISE_MODES
 
+    if args.feasibility not in FEASIBILITY:
+        p.error(f"--feasibility {args.feasibility}: choose one of {', '.join(FEASIBILITY)}")
+    if args.rotation not in ("on", "off"):
+        p.error(f"--rotation {args.rotation}: choose on or off")
     if args.noise_mode not in NOISE_MODES:
         p.error(f"--noise-mode {args.noise_mode}: choose one of {', '.join(NOISE_MODES)}")
     if args.algo == "student" and not args.teacher:
@@ -157,19 +165,24 @@ def cpu_has_bf16() -> bool:
 
 
 # ---------------------------------------------------------------- env and policies
-def make_env(env: str, support: float, num_envs: int, seed: int, device: str = "cpu"):
-    """The batched grid env with the normalised reward (an episode's return = its SU)."""
-    from agents.env import PackingEnv
+def grid_rules(args: Args):
+    """The grid rules a run trains under (agents.grid.GridRules)."""
     from agents.grid import GridRules
 
-    return PackingEnv(env, batch_size=num_envs, rules=GridRules(support=support), normalize_reward=True,
-                      seed=seed, device=device)
+    return GridRules(support=args.support, feasibility=args.feasibility, rotation=args.rotation == "on")
+
+
+def make_env(env: str, rules, num_envs: int, seed: int, device: str = "cpu"):
+    """The batched grid env with the normalised reward (an episode's return = its SU); rules: agents.grid.GridRules."""
+    from agents.env import PackingEnv
+
+    return PackingEnv(env, batch_size=num_envs, rules=rules, normalize_reward=True, seed=seed, device=device)
 
 
 class HeuristicPolicy(nn.Module):
     """The noisy heuristic as a policy module: (heightmap, box, action_mask) -> flat action."""
 
-    def __init__(self, bin_size, max_shift: int, support: float, seed: int, shift_min: int = 0, noise_mode: str = "literal"):
+    def __init__(self, bin_size, max_shift: int, support, seed: int, shift_min: int = 0, noise_mode: str = "literal"):
         super().__init__()
         self.bin_size, self.max_shift, self.support = tuple(bin_size), max_shift, support
         self.shift_min, self.noise_mode = shift_min, noise_mode
@@ -303,7 +316,7 @@ def evaluate(actor, args: Args, episodes: int, seed: int) -> float:
     """Greedy SU over `episodes` fixed-seed episodes (one per env of a batch), env action mask."""
     from tensordict.nn import InteractionType, set_interaction_type
 
-    env = make_env(args.env, args.support, episodes, seed, args.device)
+    env = make_env(args.env, grid_rules(args), episodes, seed, args.device)
     td = env.reset()
     ret = torch.zeros(episodes)
     finished = torch.zeros(episodes, dtype=torch.bool)
@@ -393,6 +406,10 @@ def train(args: Args) -> dict:
         if t_rules != {"default": "literal"}.get(args.rules, args.rules):
             raise CheckpointError(f"--teacher {args.teacher} was trained under --rules {t_rules}, this student under "
                                   f"--rules {args.rules}; train a teacher with the same --rules")
+        t_rot = teacher.get("args", {}).get("rotation", "on")
+        if t_rot != args.rotation:
+            raise CheckpointError(f"--teacher {args.teacher} was trained with --rotation {t_rot}, this student with "
+                                  f"--rotation {args.rotation}; train a teacher with the same --rotation")
         t_cfg = {"width": 32, "hidden": 128, "features": "base", **teacher["nets"]["critic"]}
         ours = {"width": args.width, "hidden": args.hidden, "features": args.features}
         if t_cfg != ours:
@@ -400,11 +417,11 @@ def train(args: Args) -> dict:
             raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {diff}")
         critic_net.load_state_dict(teacher["critic"])  # the student's critic starts as the teacher's; it keeps training
 
-    probe_env = make_env(args.env, args.support, 1, args.seed, "cpu")
+    probe_env = make_env(args.env, grid_rules(args), 1, args.seed, "cpu")
     action_spec = probe_env.action_spec
     probe_env.close()
     if args.algo == "teacher":
-        policy = TensorDictModule(HeuristicPolicy(bin_size, args.max_shift, args.support, args.seed + state["step"],
+        policy = TensorDictModule(HeuristicPolicy(bin_size, args.max_shift, grid_rules(args), args.seed + state["step"],
                                                        args.shift_min, args.noise_mode),
                                   in_keys=["heightmap", "box", "action_mask"], out_keys=["action"])
         params = list(critic_net.parameters())
@@ -424,7 +441,7 @@ def train(args: Args) -> dict:
 
     # A resumed run re-seeds its envs past the step it reached, so it does not replay episodes.
     env_seed = args.seed + 7919 * state["step"]
-    env_fn = partial(make_env, args.env, args.support, args.num_envs, env_seed, args.device)
+    env_fn = partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device)
     frames_per_batch = args.num_envs * args.rollout_len * args.num_collectors
     ckw = dict(frames_per_batch=frames_per_batch, total_frames=-1, device=args.device,
                auto_register_policy_transforms=False)

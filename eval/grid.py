@@ -3,7 +3,9 @@
     python -m eval.grid --env env1 --policy heuristic --episodes 1000 --seed 0 [--json]
 
 Prints SU mean +- standard error and boxes per episode. Episode e under seed s always gets the
-same boxes, so policies run with the same seed are compared on the same sequences.
+same boxes, so policies run with the same seed are compared on the same sequences. ``--trace PATH``
+writes one JSON line per episode (the box sequence and each decision ``[r, x, y, z]`` as executed), so
+an episode can be replayed under another implementation of the rules.
 """
 from __future__ import annotations
 
@@ -12,21 +14,26 @@ import dataclasses
 import json
 import sys
 
+from agents.atomic import JsonLines
 from agents.boxes import BoxSetError, load_box_set
-from agents.grid import GridRules
+from agents.cli import Parser, on_off, output_path
 from agents.heuristics import NOISE_MODES, SCANS
 from agents.lookahead import SCORES
 from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m eval.grid", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m eval.grid", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", "--boxes", dest="env", default="env1", help="env1, env2, env2r or a box-set JSON path")
     p.add_argument("--policy", default="heuristic", help=f"one of {', '.join(POLICIES)}")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)} (see README)")
     p.add_argument("--support", type=float, default=None, help="override the rule set's support ratio")
+    p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}",
+                   help="whether a box may turn 90 deg about z (default: the rule set's, on)")
+    p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
+                   help="write one JSON line per episode: boxes and decisions (r, x, y, z) as executed")
     p.add_argument("--scan", default=None, help=f"override the heuristic's scan order: {', '.join(SCANS)}")
     p.add_argument("--noise-mode", default=None, help=f"override how the noisy heuristic treats a shift: {', '.join(NOISE_MODES)}")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint file instead of the shipped one")
@@ -53,9 +60,9 @@ def run(args) -> dict:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
     if not 0.0 < args.feas_threshold < 1.0:
         raise ValueError(f"--feas-threshold must be in (0, 1), got {args.feas_threshold}")
-    rs = get_ruleset(args.rules)
+    rs = get_ruleset(args.rules, rotation=args.rotation)
     box_set = load_box_set(args.env)
-    rules = GridRules(args.support) if args.support is not None else rs.rules
+    rules = dataclasses.replace(rs.rules, support=args.support) if args.support is not None else rs.rules
     reading = rs.reading
     if args.scan is not None:
         if args.scan not in SCANS:
@@ -74,13 +81,18 @@ def run(args) -> dict:
         if args.policy not in LEARNED_POLICIES or args.lookahead < 0:
             raise ValueError(f"--lookahead K (K >= 1) applies to learned policies ({', '.join(LEARNED_POLICIES)}), "
                              f"got K={args.lookahead} for {args.policy!r}")
-        policy = CriticLookahead(policy, box_set, args.lookahead, rules.support, score=args.lookahead_score)
+        policy = CriticLookahead(policy, box_set, args.lookahead, rules, score=args.lookahead_score)
     from tqdm import tqdm
 
     with tqdm(total=args.episodes, desc=f"{box_set.name} {args.policy}", unit="ep", file=sys.stderr,
               disable=None if args.episodes >= 200 else True, leave=False) as bar:
-        res = evaluate(policy, box_set, args.episodes, seed=args.seed, rules=rules, batch_size=args.batch,
-                       device=args.device, progress=bar)
+        if args.trace is not None:
+            with JsonLines(args.trace) as out:
+                res = evaluate(policy, box_set, args.episodes, seed=args.seed, rules=rules, batch_size=args.batch,
+                               device=args.device, progress=bar, trace=lambda rec: out.write({"policy": args.policy, **rec}))
+        else:
+            res = evaluate(policy, box_set, args.episodes, seed=args.seed, rules=rules, batch_size=args.batch,
+                           device=args.device, progress=bar)
     mean, sem = res.metric(rs.su_metric)
     return {
         "env": box_set.name,
@@ -91,6 +103,8 @@ def run(args) -> dict:
         "lookahead_score": args.lookahead_score if args.lookahead else None,
         "rules": rs.name,
         "support": rules.support,
+        "feasibility": rules.feasibility,
+        "rotation": "on" if rules.rotation else "off",
         "su_metric": rs.su_metric,
         "su_mean": mean,
         "su_sem": sem,
@@ -115,7 +129,7 @@ def main(argv=None) -> int:
     else:
         look = f" + lookahead {out['lookahead']} ({out['lookahead_score']})" if out["lookahead"] else ""
         look += f", predicted mask (threshold {out['feas_threshold']})" if out["mask"] == "predicted" else ""
-        print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, support {out['support']}]: "
+        print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, rotation {out['rotation']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "
               f"{out['episodes']} episodes, {out['boxes_mean']:.2f} boxes/episode, seed {out['seed']}, {out['wall_s']:.1f} s")
     return 0

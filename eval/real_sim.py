@@ -124,7 +124,7 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
             if setup.lookahead:
                 from agents.lookahead import CriticLookahead
 
-                agent = CriticLookahead(agent, setup.grid_set, setup.lookahead, setup.ruleset.rules.support)
+                agent = CriticLookahead(agent, setup.grid_set, setup.lookahead, setup.ruleset.rules)
                 info["lookahead"] = setup.lookahead
             cache[name] = (agent, info)
         return cache[name][0]
@@ -356,7 +356,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     t_ep = time.perf_counter()
     gs = setup.grid_set
     W, L, H = gs.bin_size
-    support = setup.ruleset.rules.support
+    rules = setup.ruleset.rules
     seq = episode_sequence(setup, episode)
     ss = np.random.SeedSequence([setup.seed, episode])
     twin_seed, noise_seed = (int(v) for v in ss.generate_state(2))
@@ -393,7 +393,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     def why_full(perceived, true_hm, cand_cells) -> str:
         """No candidate fits the perceived map: does one fit the true map (perception ended the episode)?"""
         t = torch.from_numpy(true_hm)[None].expand(len(cand_cells), W, L)
-        n = int(feasibility_mask(t, cand_cells, H, support).sum())
+        n = int(feasibility_mask(t, cand_cells, H, rules).sum())
         diff = perceived - true_hm
         return (f"true map: {n} feasible placements; perceived map: {int((diff > 0).sum())} cells above, "
                 f"{int((diff < 0).sum())} below the true one")
@@ -429,7 +429,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 cands = [cur] + waiting
                 cand_cells = torch.tensor([tw.sku(sl).cells for sl in cands], dtype=torch.long)
                 hm = torch.from_numpy(np.clip(perceived, 0, H))[None]
-                fits = feasibility_mask(hm.expand(len(cands), W, L), cand_cells, H, support).flatten(1).any(1)
+                fits = feasibility_mask(hm.expand(len(cands), W, L), cand_cells, H, rules).flatten(1).any(1)
                 if not bool(fits.any()):
                     end = "no_feasible"
                     end_detail = why_full(perceived, true_hm, cand_cells)
@@ -459,7 +459,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 depth, perceived, true_hm, rgb = sense()
             dec.heightmap[0] = torch.from_numpy(np.clip(perceived, 0, H))
             dec.box[0] = cells[0]
-            dec.mask = feasibility_mask(dec.heightmap, dec.box, H, support)
+            dec.mask = feasibility_mask(dec.heightmap, dec.box, H, rules)
             if not bool(dec.mask.any()):
                 end = "no_feasible"
                 end_detail = why_full(perceived, true_hm, cells)
