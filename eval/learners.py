@@ -10,17 +10,20 @@ mean over seeds and episodes with a 95 % two-level bootstrap interval (`agents.s
 (a) H2RL's final SU is not below PPO's: the interval of H2RL - PPO has its low end >= 0 (or straddles 0: "not
     shown either way"); (b) H2RL reaches 95 % of PPO's final SU in at most half of PPO's steps, read from the
     training curves (greedy SU on the training eval seed): per seed, the first logged step at or above the target.
-The JSON keeps every episode's score; `--markdown` re-renders a saved JSON without evaluating.
+`--buffer K ...` adds H2RL with buffer control (agents.buffer) per seed; `--classic` picks the rule rows; the search
+is seeded with every row's own packing of each episode (every learned seed included), so it dominates them episode
+by episode, and the run fails if it ever does not. The JSON keeps every episode's score; `--markdown` re-renders a
+saved JSON without evaluating.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
 from pathlib import Path
 
 CLASSIC = ("heuristic", "dblf", "hm-min")
+RULE_ROWS = ("heuristic", "noisy-heuristic", "dblf", "hm-min")
 
 
 def _checkpoint(p: Path) -> Path:
@@ -32,36 +35,57 @@ def _curve(run: Path) -> list[tuple[int, float]]:
     return [(int(float(r[0])), float(r[1])) for r in csv.reader(open(f)) if r] if f.is_file() else []
 
 
-def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, seed: int, search_episodes: int) -> dict:
+def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, seed: int, search_episodes: int,
+            rotation: bool | None = None, classic=CLASSIC, buffers=(), buffer_label: str = "H2RL",
+            search_width: int = 16, search_children: int = 512) -> dict:
     from agents.boxes import load_box_set
+    from agents.buffer import evaluate_buffer
     from agents.learned import LearnedAgent
     from agents.policy import evaluate, get_ruleset, make_policy
     from agents.train import load_checkpoint
 
-    bs, rs = load_box_set(env), get_ruleset(rules)
-    doc = {"env": env, "rules": rules, "episodes": episodes, "seed": seed, "su_metric": rs.su_metric,
-           "learned": {}, "classic": {}, "search": None}
+    bs, rs = load_box_set(env), get_ruleset(rules, rotation=rotation)
+    doc = {"env": env, "rules": rules, "rotation": "on" if rs.rules.rotation else "off", "episodes": episodes,
+           "seed": seed, "su_metric": rs.su_metric, "learned": {}, "classic": {}, "buffer": {}, "search": None}
+    agents = {}
     for label, paths in runs.items():
         seeds = []
         for p in paths:
             ck = load_checkpoint(_checkpoint(p), env)
+            trained = ck["args"].get("rotation", "on")
+            if trained != doc["rotation"]:
+                raise ValueError(f"--run {label}: {p} was trained with --rotation {trained}; evaluate it with "
+                                 f"--rotation {trained} or pass runs trained with --rotation {doc['rotation']}")
             row = {"path": str(p), "train_seed": ck["args"]["seed"], "steps": ck["step"], "wall_s": ck["wall_s"],
                    "device": ck.get("device", "cpu"), "curve": _curve(p) if p.is_dir() else []}
             for mode in ("env", "predicted"):
                 r = evaluate(LearnedAgent(ck, mask_mode=mode), bs, episodes, seed=seed, rules=rs.rules)
                 row[mode] = {"su": r.su, "compactness": r.compactness}
             seeds.append(row)
+            agents[f"{label}/s{row['train_seed']}"] = LearnedAgent(ck)
             print(f"{label} {p}: SU {100 * sum(row['env']['su']) / episodes:.2f} % (env mask), "
                   f"{100 * sum(row['predicted']['su']) / episodes:.2f} % (predicted)", file=sys.stderr, flush=True)
         doc["learned"][label] = seeds
-    for name in CLASSIC:
-        r = evaluate(make_policy(name, bs, reading=rs.reading), bs, episodes, seed=seed, rules=rs.rules)
+        if label == buffer_label:
+            for k in buffers:
+                doc["buffer"][str(k)] = [evaluate_buffer(agents[f"{label}/s{row['train_seed']}"], bs, k, episodes, seed,
+                                                         rules=rs.rules, su_metric="volume") for row in seeds]
+    rule_policies = {}
+    for name in classic:
+        rule_policies[name] = make_policy(name, bs, seed=seed, reading=rs.reading)
+        r = evaluate(rule_policies[name], bs, episodes, seed=seed, rules=rs.rules)
         doc["classic"][name] = {"su": r.su, "compactness": r.compactness}
     if search_episodes:
         from agents.search import oracle_search
 
-        res = oracle_search(bs, search_episodes, seed, rs.rules)
-        doc["search"] = {"episodes": search_episodes, "su": res.su, "seed_su": res.seed_su}
+        seeds = {**{n: make_policy(n, bs, seed=seed, reading=rs.reading) for n in rule_policies}, **agents}
+        res = oracle_search(bs, search_episodes, seed, rs.rules, search_width, search_children, seed_policies=seeds)
+        worse = {n: sum(o > v + 1e-12 for o, v in zip(su, res.su)) for n, su in res.seed_su.items()}
+        if any(worse.values()):
+            raise RuntimeError(f"the search fell below a seed packer on some episodes ({worse}); this is a bug")
+        doc["search"] = {"episodes": search_episodes, "width": search_width, "max_children": search_children,
+                         "su": res.su, "seed_su": res.seed_su,
+                         "better": {n: sum(v > o + 1e-12 for o, v in zip(su, res.su)) for n, su in res.seed_su.items()}}
     return doc
 
 
@@ -80,6 +104,8 @@ def summarise(doc: dict, h2rl: str = "H2RL", ppo: str = "PPO") -> dict:
             for mode in ("env", "predicted") for metric in ("su", "compactness")}
     for name, r in doc["classic"].items():
         out["rows"][name] = {f"env/{m}": dict(zip(("value", "sem"), mean_sem(r[m]))) for m in ("su", "compactness")}
+    for k, per_seed in doc.get("buffer", {}).items():
+        out["rows"][f"buffer-{k}"] = {"env/su": seed_interval(per_seed).as_dict()}
     if h2rl in doc["learned"] and ppo in doc["learned"]:
         a, b = doc["learned"][h2rl], doc["learned"][ppo]
         for metric in ("su", "compactness"):
@@ -102,7 +128,8 @@ def summarise(doc: dict, h2rl: str = "H2RL", ppo: str = "PPO") -> dict:
 def markdown(doc: dict, summary: dict) -> str:
     pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
     n_seeds = {k: len(v) for k, v in doc["learned"].items()}
-    lines = [f"**{doc['env']}, rules {doc['rules']}**: greedy, {doc['episodes']} episodes of seed {doc['seed']}; learned rows: "
+    rot = f", rotation {doc['rotation']}" if "rotation" in doc else ""
+    lines = [f"**{doc['env']}, rules {doc['rules']}{rot}**: greedy, {doc['episodes']} episodes of seed {doc['seed']}; learned rows: "
              "mean over seeds and episodes [95 % bootstrap CI across seeds]; classic rows: mean ± s.e.", "",
              "| packer | seeds | SU % (volume) | SU % (compactness) | volume SU, predicted mask | steps per seed |",
              "|---|---:|---:|---:|---:|---:|"]
@@ -112,6 +139,10 @@ def markdown(doc: dict, summary: dict) -> str:
         steps = sorted({s["steps"] for s in seeds})
         lines.append(f"| {label} | {n_seeds[label]} | {f('env/su')} | {f('env/compactness')} | {f('predicted/su')} | "
                      f"{', '.join(f'{x:,}' for x in steps)} |")
+    for k in doc.get("buffer", {}):
+        r = summary["rows"][f"buffer-{k}"]["env/su"]
+        lines.append(f"| H2RL + buffer-{k} | {len(doc['buffer'][k])} | {pct(r['value'])} [{pct(r['ci95'][0])}, "
+                     f"{pct(r['ci95'][1])}] | | | |")
     for name in doc["classic"]:
         r = summary["rows"][name]
         lines.append(f"| {name} | | {pct(r['env/su']['value'])} ± {pct(r['env/su']['sem'])} | "
@@ -137,15 +168,23 @@ def markdown(doc: dict, summary: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.learners", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser, on_off, output_path, seed
+
+    p = Parser(prog="python -m eval.learners", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="env2")
     p.add_argument("--rules", default="paper")
+    p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}", help="default: the rule set's (on)")
+    p.add_argument("--classic", nargs="*", default=list(CLASSIC), choices=RULE_ROWS, help="rule-based rows")
+    p.add_argument("--buffer", nargs="*", type=int, default=[], metavar="K", choices=range(1, 6),
+                   help="H2RL with buffer control, K waiting slots (1..5), per seed of the H2RL run")
     p.add_argument("--run", action="append", default=[], metavar="LABEL=DIR[,DIR...]",
                    help="one run folder or checkpoint per training seed (repeatable); H2RL and PPO labels get the claims")
     p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--search-episodes", type=int, default=100, help="episodes the offline search runs on (0: none)")
-    p.add_argument("--out", default="", help="JSON path (written atomically); a .md beside it")
+    p.add_argument("--search-width", type=int, default=16, help="the search's beam width")
+    p.add_argument("--search-children", type=int, default=512, help="candidate placements the search builds per box")
+    p.add_argument("--out", type=output_path, default=None, help="JSON path (written atomically); a .md beside it")
     p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON and exit")
     a = p.parse_args(argv)
     if a.markdown:
@@ -162,21 +201,33 @@ def main(argv=None) -> int:
         if missing:
             p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
         runs[label] = paths
-    if not runs or a.episodes < 1 or a.search_episodes < 0:
-        p.error("give at least one --run, --episodes >= 1 and --search-episodes >= 0")
-    if a.out:
-        from agents.atomic import atomic_json, atomic_write_text
+    if not runs or a.episodes < 1 or a.search_episodes < 0 or a.search_width < 1 or a.search_children < 1:
+        p.error("give at least one --run, --episodes >= 1, --search-episodes >= 0, --search-width and "
+                "--search-children >= 1")
+    from agents.boxes import BoxSetError, load_box_set
+    from agents.policy import get_ruleset
 
-        out = Path(a.out)
-        if out.is_dir() or not out.parent.is_dir():
-            p.error(f"--out {out}: give a file path in an existing folder")
-    doc = measure(a.env, a.rules, runs, a.episodes, a.seed, a.search_episodes)
+    try:
+        load_box_set(a.env)
+        get_ruleset(a.rules)
+    except (BoxSetError, ValueError) as e:
+        p.error(str(e))
+    if a.buffer and "H2RL" not in runs:
+        p.error("--buffer needs an --run H2RL=... (the agent whose critic controls the buffer)")
+    try:
+        doc = measure(a.env, a.rules, runs, a.episodes, a.seed, a.search_episodes, a.rotation, a.classic, a.buffer,
+                      search_width=a.search_width, search_children=a.search_children)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     summary = summarise(doc)
     doc["summary"] = summary
     md = markdown(doc, summary)
     if a.out:
-        atomic_json(doc, out)
-        atomic_write_text(out.with_suffix(".md"), md)
+        from agents.atomic import atomic_json, atomic_write_text
+
+        atomic_json(doc, a.out)
+        atomic_write_text(a.out.with_suffix(".md"), md)
     print(md, end="")
     return 0
 

@@ -219,7 +219,11 @@ def _quat(xmat):
 
 
 class Recorder:
-    """rerun recording of the episodes (one stream, one file); entity paths under `<policy>/`."""
+    """rerun recording of the episodes (one stream, one file); entity paths under `<policy>/`.
+
+    Each public method reads what it logs from the twin into plain arrays and hands them to ``_emit``; a
+    ``Tape`` keeps those calls instead, so an episode run in a worker process is logged by the parent, in
+    episode order, exactly as if it had run here."""
 
     def __init__(self, path: str | None, spawn: bool = False):
         self.rec = None
@@ -251,37 +255,67 @@ class Recorder:
     def on(self) -> bool:
         return self.rec is not None
 
+    def _emit(self, kind: str, **data):
+        getattr(self, f"_log_{kind}")(**data)
+
+    def replay(self, tape: "Tape"):
+        """Log the calls a Tape kept, in their order."""
+        for kind, data in tape.calls:
+            self._emit(kind, **data)
+
+    # -- what is read from the twin
     def bin(self, tw):
         if not self.on:
             return
         W, L, H = tw.box_set.bin_size
         c = tw.c
         centre = tw.bin_origin + np.array([W * c / 2, L * c / 2, H * c / 2])
-        self.rec.log("world/bin", self.rr.Boxes3D(centers=[centre], half_sizes=[[W * c / 2, L * c / 2, H * c / 2]],
-                                                  colors=[[160, 160, 160]]), static=True)
+        self._emit("bin", centre=centre, half=[W * c / 2, L * c / 2, H * c / 2])
 
     def motion(self, policy: str, tw, chain: list[int]):
         """The arm (and the box it holds) during a move, on the `sim_time` timeline [s]."""
-        rr, R = self.rr, self.rec
-        R.set_time("sim_time", duration=self._sim_offset[policy] + float(tw.d.time))
-        pts = np.array([tw.d.xpos[b] for b in chain])
-        R.log(f"{policy}/world/robot/links", rr.LineStrips3D([pts], colors=[[40, 90, 200]], radii=0.01))
-        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.02))
-        held = tw.suction.held
+        held, box = tw.suction.held, None
         if held is not None:
             g = tw.h.box_geom[held]
-            R.log(f"{policy}/world/held", rr.Boxes3D(centers=[tw.d.geom_xpos[g]], half_sizes=[tw.m.geom_size[g]],
-                                                     quaternions=[_quat(tw.d.geom_xmat[g])], colors=[[230, 180, 60]]))
-        else:
-            R.log(f"{policy}/world/held", rr.Clear(recursive=False))
+            box = (tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]))
+        self._emit("motion", policy=policy, t=float(tw.d.time), pts=np.array([tw.d.xpos[b] for b in chain]), held=box)
 
     def end_episode(self, policy: str, sim_time: float):
-        self._sim_offset[policy] += sim_time
+        self._emit("end_episode", policy=policy, sim_time=sim_time)
 
     def step(self, policy: str, episode: int, tw, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku,
              plan_centre, plan_half, rec: StepRecord, su: float, planned: float):
         if not self.on:
             return
+        boxes = []
+        for s in tw.placed:
+            g = tw.h.box_geom[s]
+            boxes.append((tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]), tw.sku(s).sku))
+        self._emit("step", policy=policy, episode=episode, rgb=rgb, depth=np.asarray(depth), perceived=np.asarray(perceived),
+                   true_hm=np.asarray(true_hm), chain=chain, tcp_path=tcp_path, action=action, sku=sku,
+                   plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su, planned=planned, boxes=boxes)
+
+    # -- what is logged
+    def _log_bin(self, centre, half):
+        self.rec.log("world/bin", self.rr.Boxes3D(centers=[centre], half_sizes=[half], colors=[[160, 160, 160]]), static=True)
+
+    def _log_motion(self, policy, t, pts, held):
+        rr, R = self.rr, self.rec
+        R.set_time("sim_time", duration=self._sim_offset[policy] + t)
+        R.log(f"{policy}/world/robot/links", rr.LineStrips3D([pts], colors=[[40, 90, 200]], radii=0.01))
+        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.02))
+        if held is not None:
+            pos, size, quat = held
+            R.log(f"{policy}/world/held", rr.Boxes3D(centers=[pos], half_sizes=[size], quaternions=[quat],
+                                                     colors=[[230, 180, 60]]))
+        else:
+            R.log(f"{policy}/world/held", rr.Clear(recursive=False))
+
+    def _log_end_episode(self, policy, sim_time):
+        self._sim_offset[policy] += sim_time
+
+    def _log_step(self, policy, episode, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku, plan_centre,
+                  plan_half, rec, su, planned, boxes):
         rr, R = self.rr, self.rec
         n = self._step[policy]
         self._step[policy] += 1
@@ -291,17 +325,11 @@ class Recorder:
         if rgb is not None:
             R.log(f"{p}/camera/rgb", rr.Image(rgb).compress(jpeg_quality=85))
         # 16-bit millimetres, as the D435i streams it (0 = hole)
-        R.log(f"{p}/camera/depth", rr.DepthImage(np.round(np.asarray(depth) * 1000.0).astype(np.uint16), meter=1000.0))
+        R.log(f"{p}/camera/depth", rr.DepthImage(np.round(depth * 1000.0).astype(np.uint16), meter=1000.0))
         R.log(f"{p}/heightmap/perceived", rr.Tensor(np.asarray(perceived, np.int64)))
         R.log(f"{p}/heightmap/true", rr.Tensor(np.asarray(true_hm, np.int64)))
-        centres, halves, quats, labels = [], [], [], []
-        for s in tw.placed:
-            g = tw.h.box_geom[s]
-            centres.append(tw.d.geom_xpos[g].copy())
-            halves.append(tw.m.geom_size[g].copy())
-            quats.append(_quat(tw.d.geom_xmat[g]))
-            labels.append(tw.sku(s).sku)
-        if centres:
+        if boxes:
+            centres, halves, quats, labels = (list(v) for v in zip(*boxes))
             R.log(f"{p}/world/boxes", rr.Boxes3D(centers=centres, half_sizes=halves, quaternions=quats, labels=labels,
                                                  fill_mode="solid"))
         else:
@@ -327,6 +355,22 @@ class Recorder:
         if self.on:
             self.rec.flush()
             self.rec.disconnect()  # closes the file sink: the recording is complete on disk
+
+
+class Tape(Recorder):
+    """A Recorder that logs nothing and keeps every call (plain arrays: it pickles) for ``Recorder.replay``."""
+
+    def __init__(self, on: bool):
+        super().__init__(None)
+        self._on = on
+        self.calls: list[tuple[str, dict]] = []
+
+    @property
+    def on(self) -> bool:
+        return self._on
+
+    def _emit(self, kind: str, **data):
+        self.calls.append((kind, data))
 
 
 # ---------------------------------------------------------------------------- the episode
@@ -645,6 +689,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", default=None, help="robustness sweep instead: noise or calibration (eval.real_sweep)")
     p.add_argument("--out-dir", default="runs/real_sweep", help="--sweep: where the table JSON and PNG go (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue a killed run from its partial --json (same settings)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="episodes run at once in worker processes (default: one per core; 1: in this process); the "
+                        "numbers, the recording and --json are the same for any count")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -656,6 +703,12 @@ def make_setup(args) -> Setup:
 
     if args.episodes < 1:
         raise RealSimError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.workers is None:
+        from eval.parallel import default_workers
+
+        args.workers = default_workers()
+    if args.workers < 1:
+        raise RealSimError(f"--workers must be >= 1 (1: in this process), got {args.workers}")
     if args.max_boxes < 1:
         raise RealSimError(f"--max-boxes must be >= 1, got {args.max_boxes}")
     if not 0 <= args.buffer <= 5:
@@ -756,9 +809,23 @@ def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
     return runnable
 
 
+_WORKER_CACHE: dict = {}  # learned agents, loaded once per worker process
+
+
+def episode_job(job: tuple) -> tuple[EpisodeResult, Tape]:
+    """One episode in a worker process: (setup, policy name, episode, checkpoint, device, record[, perception]) ->
+    (result, the recorder calls it made)."""
+    setup, name, episode, checkpoint, device, record, *perception = job
+    pol = build_policy(name, setup, episode, checkpoint, device, _WORKER_CACHE)
+    tape = Tape(record)
+    return run_episode(setup, name, pol, episode, tape, perception=perception[0] if perception else None), tape
+
+
 def run(args) -> dict:
     """Run every policy; returns the JSON document (also written to --json)."""
     from tqdm import tqdm
+
+    from eval.parallel import ordered_map
 
     setup = make_setup(args)
     rrd = None if str(args.rrd).lower() == "none" else args.rrd
@@ -773,25 +840,47 @@ def run(args) -> dict:
     if args.resume and not args.json:
         raise RealSimError("--resume needs --json PATH (the partial results to continue)")
     done = load_partial(args.json, doc) if args.resume else {}
+    results = {n: [r for r in done.get(n, []) if r.episode < args.episodes] for n in runnable}
+    todo = [(n, e) for n in runnable for e in range(len(results[n]), args.episodes)]
+    workers = min(args.workers, len(todo)) if todo else 1
+    doc["workers"] = workers
     recorder = Recorder(rrd, args.spawn)
+
+    def in_process(job):
+        n, e = job
+        pol = build_policy(n, setup, e, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
+        return run_episode(setup, n, pol, e, recorder, bar=box_bar), None
+
+    def finish(n):
+        doc["policies"][n] = {**summarise(results[n]), **grid_reference(n, setup, args, cache)}
+        doc["episodes_detail"][n] = [asdict(r) for r in results[n]]
+
     try:
         with tqdm(total=len(runnable) * args.episodes, desc="episodes", unit="ep", file=sys.stderr, disable=args.quiet or None,
                   position=0) as ep_bar, tqdm(desc="boxes", unit="box", file=sys.stderr, disable=args.quiet or None,
                                               position=1, leave=False) as box_bar:
+            ep_bar.update(sum(len(v) for v in results.values()))
             for n in runnable:
-                results = [r for r in done.get(n, []) if r.episode < args.episodes]
-                ep_bar.update(len(results))
-                for e in range(len(results), args.episodes):
-                    pol = build_policy(n, setup, e, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
-                    ep_bar.set_postfix(policy=n, episode=e)
-                    results.append(run_episode(setup, n, pol, e, recorder, bar=box_bar))
-                    ep_bar.update(1)
-                    doc["policies"][n] = summarise(results)
-                    doc["episodes_detail"][n] = [asdict(r) for r in results]
-                    if args.json:
-                        atomic_json(doc, args.json)  # after every episode: a killed run keeps what it measured
-                doc["policies"][n] = {**summarise(results), **grid_reference(n, setup, args, cache)}
-                doc["episodes_detail"][n] = [asdict(r) for r in results]
+                if len(results[n]) == args.episodes:
+                    finish(n)  # all resumed
+            if workers > 1:
+                ckpt = {n: args.checkpoint if n in LEARNED_POLICIES else None for n in runnable}
+                stream = ordered_map(episode_job, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers)
+            else:
+                stream = map(in_process, todo)
+            for (n, e), (res, tape) in zip(todo, stream):
+                if tape is not None:
+                    recorder.replay(tape)
+                    box_bar.update(len(res.steps))
+                results[n].append(res)
+                ep_bar.set_postfix(policy=n, episode=e)
+                ep_bar.update(1)
+                doc["policies"][n] = summarise(results[n])
+                doc["episodes_detail"][n] = [asdict(r) for r in results[n]]
+                if len(results[n]) == args.episodes:
+                    finish(n)
+                if args.json:
+                    atomic_json(doc, args.json)  # after every episode: a killed run keeps what it measured
     finally:
         recorder.close()
     doc["policies"] = {n: doc["policies"][n] for n in doc["policy_order"] if n in doc["policies"]}

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.real_sim import (LEARNED_POLICIES, Recorder, RealSimError, atomic_json, build_policy, git_commit,
-                           grid_reference, make_setup, resolve_policies, run_episode, summarise)
+from eval.parallel import ordered_map
+from eval.real_sim import (LEARNED_POLICIES, RealSimError, atomic_json, episode_job, git_commit, grid_reference,
+                           make_setup, resolve_policies, summarise)
 
 KINDS = ("noise", "calibration")
 NOISE_POINTS = ("none", "default", "high")
@@ -61,29 +62,33 @@ def sweep(args) -> dict:
            "policies": {}, "rows": []}
     names = resolve_policies(args, setup, cache, doc)
     rule = CellRule.from_box_set(setup.grid_set)
-    recorder = Recorder(None)
+    doc["workers"] = args.workers
     t0 = time.perf_counter()
-    with tqdm(total=len(pts) * len(names) * args.episodes, desc=f"sweep {kind}", unit="ep", file=sys.stderr,
-              disable=args.quiet or None) as bar:
-        for p in pts:
-            if kind == "noise":
-                s = replace(setup, noise=load_noise(p[0]), noise_name=p[0])
-                cal = setup.calibration
-            else:
-                s = setup
-                T = setup.calibration.T_bin_cam if p[0] == "none" else perturb(setup.calibration.T_bin_cam, p[0], p[1])
-                cal = Calibration(setup.calibration.intrinsics, T)
-            per = Perception(cal, rule, opening=setup.opening)
-            for n in names:
-                res = []
-                for e in range(args.episodes):
-                    pol = build_policy(n, s, e, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
-                    res.append(run_episode(s, n, pol, e, recorder, perception=per))
-                    bar.update(1)
-                sm = summarise(res)
-                doc["rows"].append({"point": label(kind, p), "kind": p[0], "amount": p[1], "policy": n,
-                                    **{k: sm[k] for k in ("exec_su", "planned_su", "gap", "success_rate", "boxes",
-                                                          "hm_within1", "median_pos_err_mm", "outcomes", "ends")}})
+    jobs, cells = [], []
+    for p in pts:
+        if kind == "noise":
+            s = replace(setup, noise=load_noise(p[0]), noise_name=p[0])
+            cal = setup.calibration
+        else:
+            s = setup
+            T = setup.calibration.T_bin_cam if p[0] == "none" else perturb(setup.calibration.T_bin_cam, p[0], p[1])
+            cal = Calibration(setup.calibration.intrinsics, T)
+        per = Perception(cal, rule, opening=setup.opening)
+        for n in names:
+            cells.append((p, n))
+            ck = args.checkpoint if n in LEARNED_POLICIES else None
+            jobs += [(s, n, e, ck, args.device, False, per) for e in range(args.episodes)]
+    with tqdm(total=len(jobs), desc=f"sweep {kind}", unit="ep", file=sys.stderr, disable=args.quiet or None) as bar:
+        stream = ordered_map(episode_job, jobs, args.workers)
+        for p, n in cells:
+            res = []
+            for _ in range(args.episodes):
+                res.append(next(stream)[0])
+                bar.update(1)
+            sm = summarise(res)
+            doc["rows"].append({"point": label(kind, p), "kind": p[0], "amount": p[1], "policy": n,
+                                **{k: sm[k] for k in ("exec_su", "planned_su", "gap", "success_rate", "boxes",
+                                                      "hm_within1", "median_pos_err_mm", "outcomes", "ends")}})
     # the same policies on the grid alone (exact heightmaps): what perception noise and calibration error cost
     doc["grid"] = {n: grid_reference(n, setup, args, cache) for n in names}
     doc["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -4,8 +4,9 @@
     python -m eval.report --check        # exit 1 if the page is not what the JSON gives (CI-friendly)
 
 Sources (each written by the command named in the page): docs/results/bench_train.json (eval.bench_train),
-ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>.json (eval.learners),
-cap_<env>-<rules>.json (eval.cap --json).
+ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>[-<rotation>].json (eval.learners),
+cap_<env>-<rules>.json (eval.cap --json); published_<rules>.json holds a peer's published numbers (with their source),
+set beside ours on the same rule set.
 """
 from __future__ import annotations
 
@@ -38,6 +39,40 @@ def _cap_table(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _peer_table(pub: dict, docs: dict) -> str:
+    """Our rows under a peer's rule set, one column per rotation setting, beside the peer's published numbers."""
+    from eval import learners
+
+    rots = [r for r in ("off", "on") if r in docs]
+    sums = {r: learners.summarise(docs[r]) for r in rots}
+    first = docs[rots[0]]
+    pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
+
+    def cell(r, key):
+        row = sums[r]["rows"].get(key, {}).get("env/su")
+        if row is None:
+            return "—"
+        if "ci95" in row:
+            return f"{pct(row['value'])} [{pct(row['ci95'][0])}, {pct(row['ci95'][1])}]"
+        return f"{pct(row['value'])} ± {pct(row['sem'])}"
+
+    lines = [f"{pub['paper']}; their numbers: {pub['source']}. Ours: {first['env']} under `--rules {first['rules']}`, "
+             f"greedy, {first['episodes']} episodes of seed {first['seed']}, volume SU %; learned rows: mean over training "
+             "seeds and episodes [95 % bootstrap CI across seeds]; rule rows: mean ± s.e.", "",
+             "| packer | " + " | ".join(f"ours, rotation {r}" for r in rots) + " | published, rotation off |",
+             "|---|" + "---:|" * (len(rots) + 1)]
+    keys = list(dict.fromkeys(k for r in rots for k in sums[r]["rows"]))
+    for k in keys:
+        lines.append(f"| {k} | " + " | ".join(cell(r, k) for r in rots) + " | |")
+    if all(docs[r].get("search") for r in rots):
+        lines.append("| search (offline yardstick, first " + "/".join(str(docs[r]["search"]["episodes"]) for r in rots)
+                     + " episodes) | " + " | ".join(pct(sum(docs[r]["search"]["su"]) / len(docs[r]["search"]["su"]))
+                                                    for r in rots) + " | |")
+    for name, v in pub["rows"].get("off", {}).items():
+        lines.append(f"| {name} | " + " | ".join("" for _ in rots) + f" | {v:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def render(results: Path = RESULTS) -> str:
     from eval import ablate, bench_train, learners
 
@@ -58,8 +93,18 @@ def render(results: Path = RESULTS) -> str:
                 ablate.table(doc)]
     for f in sorted(results.glob("learners_*.json")):
         doc = _load(f)
-        out += [f"## Learned packers: {doc['env']}, rules {doc['rules']}", "",
-                f"`python -m eval.learners --env {doc['env']} --rules {doc['rules']} "
+        rot = f", rotation {doc['rotation']}" if "rotation" in doc else ""
+        flags = f" --rotation {doc['rotation']}" if "rotation" in doc else ""
+        if set(doc["classic"]) != set(learners.CLASSIC):
+            flags += " --classic " + " ".join(doc["classic"])
+        if doc.get("buffer"):
+            flags += " --buffer " + " ".join(doc["buffer"])
+        if doc.get("search"):
+            flags += f" --search-episodes {doc['search']['episodes']}"
+            if "width" in doc["search"]:
+                flags += f" --search-width {doc['search']['width']} --search-children {doc['search']['max_children']}"
+        out += [f"## Learned packers: {doc['env']}, rules {doc['rules']}{rot}", "",
+                f"`python -m eval.learners --env {doc['env']} --rules {doc['rules']}{flags} "
                 + " ".join(f"--run {k}={','.join(s['path'] for s in v)}" for k, v in doc["learned"].items())
                 + f" --episodes {doc['episodes']} --seed {doc['seed']} --out {f.relative_to(ROOT)}`", "",
                 learners.markdown(doc, learners.summarise(doc))]
@@ -67,6 +112,15 @@ def render(results: Path = RESULTS) -> str:
         if png.is_file():
             out += [f"Training curves (`python -m eval.curves`, mean over seeds, band: range of the seeds): "
                     f"![curves](results/{png.name})", ""]
+    for f in sorted(results.glob("published_*.json")):
+        pub = _load(f)
+        docs = {}
+        for rot in ("off", "on"):
+            g = results / f"learners_{pub['env']}-{pub['rules']}-{rot}.json"
+            if g.is_file():
+                docs[rot] = _load(g)
+        if docs:
+            out += [f"## Peer benchmark: {pub['env']}, rules {pub['rules']}", "", _peer_table(pub, docs)]
     for f in sorted(results.glob("cap_*.json")):
         doc = _load(f)
         out += [f"## Offline search yardstick: {doc['env']}, rules {doc['rules']}", "",

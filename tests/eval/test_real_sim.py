@@ -32,7 +32,7 @@ def short_run(tmp_path_factory, ppo_checkpoint):
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         rc = real_sim.main(["--policy", "heuristic", "ppo", "--checkpoint", ppo_checkpoint, *SHORT,
-                            "--rrd", str(rrd), "--json", str(js)])
+                            "--rrd", str(rrd), "--json", str(js), "--workers", "2"])
     assert rc == 0, out.getvalue()
     return {"stdout": out.getvalue(), "rrd": rrd, "doc": json.loads(js.read_text())}
 
@@ -88,15 +88,36 @@ def test_json_matches_printed_table(short_run):
         assert f"{name}: outcomes " + ", ".join(f"{k} {v}" for k, v in s["outcomes"].items()) in text
 
 
-def test_same_seed_same_numbers(short_run, tmp_path):
-    js = tmp_path / "again.json"
-    assert real_sim.main(["--policy", "heuristic", *SHORT, "--rrd", "none", "--json", str(js)]) == 0
+def _rows(rrd) -> dict:
+    """Rows per entity path of a recording."""
+    import collections
+
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(rrd))
+    rows = collections.Counter()
+    for ln in str(reader.store(store=reader.recordings()[0]).summary()).splitlines():
+        rows[ln.split()[0]] += int(ln.split("rows=")[1].split()[0])
+    return rows
+
+
+def test_same_seed_same_numbers_in_process_and_in_workers(short_run, tmp_path):
+    """short_run ran its episodes in 2 worker processes; in this process the numbers and the recording's rows
+    are the same."""
+    js, rrd = tmp_path / "again.json", tmp_path / "again.rrd"
+    assert short_run["doc"]["workers"] == 2
+    assert real_sim.main(["--policy", "heuristic", *SHORT, "--rrd", str(rrd), "--json", str(js), "--workers", "1"]) == 0
+    assert json.loads(js.read_text())["workers"] == 1
     a = short_run["doc"]["episodes_detail"]["heuristic"][0]
     b = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
     for k in ("exec_su", "planned_su", "placements", "end", "boxes_resting"):
         assert a[k] == b[k], k
     strip = lambda st: {k: v for k, v in st.items() if not k.endswith("wall_s")}
     assert [strip(s) for s in a["steps"]] == [strip(s) for s in b["steps"]]
+    ours, theirs = _rows(rrd), _rows(short_run["rrd"])
+    heur = {k: v for k, v in theirs.items() if k.startswith("/heuristic/")}
+    assert heur and heur == {k: v for k, v in ours.items() if k.startswith("/heuristic/")}
+    assert heur["/heuristic/world/robot/links"] > 100  # the arm's motion, every 100 ms of simulated time
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -114,6 +135,7 @@ def test_same_seed_same_numbers(short_run, tmp_path):
     (["--buffer", "9"], "--buffer"),
     (["--policy", "heuristic", "--buffer", "2"], "learned critic"),
     (["--lookahead", "-2"], "--lookahead"),
+    (["--workers", "0"], "--workers"),
     (["--policy", "heuristic", "--lookahead", "4"], "learned actor"),
 ])
 def test_bad_inputs_one_line_error(argv, needle, capsys):
