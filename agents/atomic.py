@@ -15,9 +15,20 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _plain(v):
+    """numpy scalars and arrays as JSON numbers and lists; anything else is a TypeError (no silent coercion)."""
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(f"{type(v).__name__} is not JSON: convert it before writing ({v!r:.80})")
+
+
 def atomic_json(doc: dict, path: str | Path) -> None:
-    """`doc` as indented JSON (numpy scalars written as floats)."""
-    atomic_write_text(path, json.dumps(doc, indent=1, default=float) + "\n")
+    """`doc` as indented JSON (numpy scalars and arrays converted; any other non-JSON value raises TypeError)."""
+    atomic_write_text(path, json.dumps(doc, indent=1, default=_plain) + "\n")
 
 
 class JsonLines:

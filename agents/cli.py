@@ -7,9 +7,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 from pathlib import Path
 
-SEED_MAX = 2 ** 63 - 1
+SEED_MAX = 2 ** 32 - 1  # numpy.random.seed's range, which every seeded generator here accepts
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be created in `folder` (tried, not read from the mode bits, which root ignores)."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def output_path(value: str) -> Path:
@@ -17,16 +27,46 @@ def output_path(value: str) -> Path:
     p = Path(value)
     if p.is_dir():
         raise argparse.ArgumentTypeError(f"{value} is a directory; give a file name inside it")
-    parent = p.parent if str(p.parent) else Path(".")
+    parent = p.parent
     if not parent.is_dir():
         raise argparse.ArgumentTypeError(f"folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+    if not _writable(parent) or (p.exists() and not os.access(p, os.W_OK)):
         raise argparse.ArgumentTypeError(f"{value} is not writable; choose another path")
     return p
 
 
+def output_dir(value: str) -> Path:
+    """A folder the command will write into (created if missing): not a file, under a writable folder."""
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{value} exists and is not a folder; give a folder path")
+    base = p
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir() or not _writable(base):
+        raise argparse.ArgumentTypeError(f"{value} is not writable (under {base}); choose another folder")
+    return p
+
+
+def device(value: str) -> str:
+    """A torch device this machine has: cpu, cuda or cuda:N."""
+    import torch
+
+    try:
+        d = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"unknown device {value!r}; use cpu or cuda[:N]") from None
+    if d.type not in ("cpu", "cuda"):
+        raise argparse.ArgumentTypeError(f"device {value!r} is not supported; use cpu or cuda[:N]")
+    if d.type == "cuda" and not torch.cuda.is_available():
+        raise argparse.ArgumentTypeError(f"{value}: no CUDA device is visible here; use cpu")
+    if d.type == "cuda" and d.index is not None and d.index >= torch.cuda.device_count():
+        raise argparse.ArgumentTypeError(f"{value}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return value
+
+
 def seed(value: str) -> int:
-    """A random seed: an integer in [0, 2**63 - 1]."""
+    """A random seed: an integer in [0, 2**32 - 1]."""
     try:
         v = int(value)
     except ValueError:

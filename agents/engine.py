@@ -35,6 +35,12 @@ class StepResult:
     z: torch.Tensor | None = None  # resting height of each placed box in cells (undefined where not feasible)
 
 
+# Memory of one step's placement statistics per (rotation, corner): the int8 resting height, the count, the mask and
+# the temporaries of the footprint passes (agents.grid), about 16 bytes; over MAX_MASK_BYTES a batch is refused.
+BYTES_PER_PLACEMENT = 16
+MAX_MASK_BYTES = 4 * 2 ** 30
+
+
 class PackingBatch:
     def __init__(
         self,
@@ -51,6 +57,11 @@ class PackingBatch:
             raise ValueError(f"bin height {self.H} cells exceeds the grid's limit of 126")
         if buffer < 0:
             raise ValueError(f"buffer must be >= 0, got {buffer}")
+        need = int(batch_size) * (buffer + 1) * 2 * self.W * self.L * BYTES_PER_PLACEMENT
+        if need > MAX_MASK_BYTES:
+            raise ValueError(f"a {self.W} x {self.L}-cell bin with {int(batch_size)} episodes at once needs about "
+                             f"{need / 2 ** 30:.1f} GiB for its placement masks, over the {MAX_MASK_BYTES / 2 ** 30:.0f} GiB "
+                             f"limit; run fewer episodes at once (--batch) or use a coarser cell")
         self.B, self.rules, self.k_buffer = int(batch_size), rules, int(buffer)
         self.device = torch.device(device)
         self.stream = BoxStream(self.box_set, seed, self.device)

@@ -3,7 +3,7 @@
 All take int64 heightmaps [B, W, L] and boxes [B, 3] and return (actions [B, 3] = (r, x, y), found [B]).
 ``found`` is False where the box has no feasible placement (the action is then (0, 0, 0)).
 
-Readings the paper leaves open, and what we chose (see README, "Heuristic readings"):
+Readings the paper leaves open, and what we chose (see docs/grid.md, "Reproducing the paper's heuristic numbers"):
 - scan order: ``row`` (default) visits corners (0,0), (0,1), ..., (0,L-1), (1,0), ... (x outer, y inner);
   ``col`` visits y outer, x inner.
 - tie between the two orientations' variances: rotation 0 wins.

@@ -9,7 +9,7 @@ with the highest expected value is taken.
 
 This is not in the paper. It uses only what the agent learned (actor for the candidates, critic for
 the values) and what the online setting allows (the catalogue, not the sequence). ``k`` trades the
-actor's prior against the critic's judgement; the README says how it was chosen.
+actor's prior against the critic's judgement; docs/training.md ("Lookahead") says how it was chosen.
 """
 from __future__ import annotations
 

@@ -52,7 +52,7 @@ class RuleSet:
 
 
 # "literal" is the paper's text; "paper" is the reading whose heuristic numbers come closest to the
-# paper's Table I (python -m eval.readings measures every candidate; see README).
+# paper's Table I (python -m eval.readings measures every candidate; see docs/grid.md).
 RULESETS = {
     "literal": RuleSet("literal", GridRules(0.9), HeuristicReading(), "volume",
                        "support 0.9, row scan, shift 0-3 executed as is, SU = volume / bin volume"),

@@ -14,6 +14,8 @@ normalised volume, so an episode's return is its space utilisation (SU).
 
 Outputs under --run-dir: checkpoint.pt (atomic, every --ckpt-every iterations, at the end and on
 SIGTERM/SIGINT), logs/<exp>/scalars/*.csv (TorchRL CSVLogger). --resume continues from checkpoint.pt.
+Exit status: 0 when the run reached --total-steps or --max-wall-s; 128 + the signal number (143 for SIGTERM,
+130 for SIGINT) when a signal stopped it (after the checkpoint is written); 2 on bad input.
 """
 from __future__ import annotations
 
@@ -90,8 +92,11 @@ class Args:
 
 
 def parse_args(argv=None) -> Args:
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
+    from agents import cli
+
+    p = cli.Parser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
     p.add_argument("algo", choices=ALGOS)
+    checks = {"seed": cli.seed, "eval_seed": cli.seed, "device": cli.device, "run_dir": _run_dir}
     for f in dataclasses.fields(Args):
         if f.name == "algo":
             continue
@@ -100,7 +105,7 @@ def parse_args(argv=None) -> Args:
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
         else:
             typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
-            p.add_argument(flag, type=typ, default=f.default)
+            p.add_argument(flag, type=checks.get(f.name, typ), default=f.default)
     ns = p.parse_args(argv)
     args = Args(**vars(ns))
     given = {a.split("=")[0] for a in (sys.argv[1:] if argv is None else argv) if a.startswith("--")}
@@ -149,9 +154,32 @@ def parse_args(argv=None) -> Args:
         args.bf16 = args.device.startswith("cuda") or cpu_has_bf16()
     if args.minibatch < 1 or args.num_envs < 1 or args.rollout_len < 1:
         p.error("--minibatch, --num-envs and --rollout-len must be >= 1")
+    from agents.boxes import BoxSetError, load_box_set
+
+    try:
+        bs = load_box_set(args.env)
+    except BoxSetError as e:
+        p.error(f"--env: {e}")
+    from agents.engine import BYTES_PER_PLACEMENT, MAX_MASK_BYTES
+
+    W, L, _ = bs.bin_size
+    if args.num_envs * 2 * W * L * BYTES_PER_PLACEMENT > MAX_MASK_BYTES:
+        p.error(f"--env {args.env}: a {W} x {L}-cell bin with --num-envs {args.num_envs} needs more than the grid's "
+                f"{MAX_MASK_BYTES / 2 ** 30:.0f} GiB for its placement masks; lower --num-envs or use a coarser cell")
     if not args.run_dir:
         args.run_dir = f"runs/{args.algo}_{Path(args.env).stem}_s{args.seed}"
+        try:
+            _run_dir(args.run_dir)
+        except argparse.ArgumentTypeError as e:
+            p.error(f"--run-dir: {e}")
     return args
+
+
+def _run_dir(value: str) -> str:
+    """--run-dir: a folder that is or can be made writable; '' = the default under runs/."""
+    from agents.cli import output_dir
+
+    return str(output_dir(value)) if value else value
 
 
 def cpu_has_bf16() -> bool:
@@ -469,6 +497,7 @@ def train(args: Args) -> dict:
 
     def on_signal(signum, frame):
         stop["flag"] = True
+        stop["signal"] = signum
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
 
@@ -590,6 +619,8 @@ def train(args: Args) -> dict:
             bar.close()
         for s, h in old.items():
             signal.signal(s, h)
+    if stop["flag"]:
+        state["interrupted_by"] = int(stop["signal"])
     return state
 
 
@@ -601,6 +632,11 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     print(json.dumps({"run_dir": args.run_dir, **state}))
+    if "interrupted_by" in state:
+        sig = state["interrupted_by"]
+        print(f"agents.train: stopped by {signal.Signals(sig).name} at step {state['step']} of {args.total_steps}; "
+              f"checkpoint written, continue with --resume", file=sys.stderr)
+        raise SystemExit(128 + sig)
 
 
 if __name__ == "__main__":

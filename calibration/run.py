@@ -19,7 +19,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
 
-import argparse
 import datetime as dt
 import sys
 import time
@@ -238,10 +237,12 @@ def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m calibration.run", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, help="calibration file to write (JSON, boxtwin.calibration/1)")
+    from agents.cli import Parser, output_path, seed
+
+    ap = Parser(prog="python -m calibration.run", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=output_path, required=True, help="calibration file to write (JSON, boxtwin.calibration/1)")
     ap.add_argument("--noise", default="default", help="twin depth noise: none, default, high or a noise JSON file")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=seed, default=0)
     ap.add_argument("--views", type=int, default=20, help="handheld-board views for the intrinsics (>= 10)")
     ap.add_argument("--frames", type=int, default=5, help="frames per static scene (extrinsics, noise)")
     ap.add_argument("--ir-noise", type=float, default=0.0,

@@ -9,35 +9,32 @@ reaches), not an upper bound.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 from agents.boxes import BoxSetError, load_box_set
+from agents.cli import Parser, output_path, seed
 from agents.policy import RULESETS, get_ruleset, make_policy
 from agents.search import oracle_search
 from agents.stats import mean_sem
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.cap", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m eval.cap", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", "--boxes", dest="env", default="env1", help="env1, env2, env2r or a box-set JSON path")
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--width", type=int, default=8, help="beam width (partial packings kept per box)")
     p.add_argument("--max-children", type=int, default=128, help="candidate placements built per box")
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)}")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--out", default="", help="also write the JSON here (atomically; e.g. docs/results/cap_env2-paper.json)")
+    p.add_argument("--out", type=output_path, default=None, help="also write the JSON here (atomically; e.g. docs/results/cap_env2-paper.json)")
     a = p.parse_args(argv)
     if a.episodes < 1 or a.width < 1 or a.max_children < 1:
         p.error("--episodes, --width and --max-children must be >= 1")
-    if a.out and (Path(a.out).is_dir() or not Path(a.out).resolve().parent.is_dir()):
-        p.error(f"--out {a.out}: give a file path in an existing folder")
     try:
         bs = load_box_set(a.env)
         rs = get_ruleset(a.rules)

@@ -16,7 +16,7 @@ import sys
 
 from agents.atomic import JsonLines
 from agents.boxes import BoxSetError, load_box_set
-from agents.cli import Parser, on_off, output_path
+from agents.cli import Parser, device, on_off, output_path, seed
 from agents.heuristics import NOISE_MODES, SCANS
 from agents.lookahead import SCORES
 from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
@@ -27,8 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", "--boxes", dest="env", default="env1", help="env1, env2, env2r or a box-set JSON path")
     p.add_argument("--policy", default="heuristic", help=f"one of {', '.join(POLICIES)}")
     p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)} (see README)")
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)} (see docs/grid.md)")
     p.add_argument("--support", type=float, default=None, help="override the rule set's support ratio")
     p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}",
                    help="whether a box may turn 90 deg about z (default: the rule set's, on)")
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feas-threshold", type=float, default=0.5,
                    help="--mask predicted: an action is allowed where P(feasible) > this (0 < t < 1)")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", type=device, default="cpu")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     return p
 

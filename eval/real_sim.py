@@ -39,12 +39,14 @@ import numpy as np
 import torch
 
 from agents.boxes import BoxSet, BoxSetError, Sku, load_box_set
+from agents.cli import Parser, device, on_off, output_dir, output_path, seed
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS, get_ruleset, make_policy
 from agents.atomic import atomic_json  # noqa: F401  (eval.real_sweep imports it from here)
 from agents.stats import mean_sem
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
+DEFAULT_RRD = "runs/real_sim.rrd"
 DEFAULT_MAX_BOXES = 30  # slot pool of the twin; env2r episodes place ~5-15 boxes on the grid
 # the paper's Env-2-r row (real robot, SU %)
 PAPER_ENV2R = {"heuristic": 58.93, "noisy-heuristic": 47.58, "ppo": 27.75, "h2rl": 59.10}
@@ -120,7 +122,8 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
                       f"(its mask is the {setup.ruleset.name!r} rules')", file=sys.stderr)
             agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag)
             path = checkpoint or str(learned.shipped_path(env, name, rules_tag))
-            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env}
+            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env,
+                    "borrowed": rules_tag != ("default" if setup.ruleset.name == "literal" else setup.ruleset.name)}
             if setup.lookahead:
                 from agents.lookahead import CriticLookahead
 
@@ -394,7 +397,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     from twin.camera import CameraRenderer
     from twin.heightmap import CellRule
     from twin.noise import apply_noise
-    from twin.perception import Perception
+    from twin.perception import CameraFailure, Perception
     from twin.task import PackingTwin
 
     t_ep = time.perf_counter()
@@ -541,6 +544,8 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
             if res.outcome.value in FATAL:
                 end = res.outcome.value
                 break
+    except CameraFailure as e:  # a frame perception cannot read: the cell stops rather than plan on a guess
+        end, end_detail = "camera_failed", str(e)
     finally:
         cam.close()
         if rgb_cam is not None:
@@ -627,11 +632,15 @@ def format_table(doc: dict) -> str:
                          f"compactness (paper reading) grid {s.get('grid_compactness', float('nan')):.2f} % exec {s['exec_compactness']:.2f} % "
                          f"planned {s['planned_compactness']:.2f} %; "
                          f"pick start to retreat (twin.task wall_time) {s['motion_wall_per_box_s']:.2f} s/box")
+    for name, info in doc.get("agents", {}).items():
+        if info.get("borrowed"):
+            lines.append(f"{name}: no agent trained under rules {doc['rules']!r} is shipped; the one trained under the "
+                         f"literal rules acted ({info['checkpoint']})")
     lines.append("paper %: the paper's Env-2-r row (real UR5e): Heuristic 58.93, Noisy 47.58, RL 27.75, H2RL 59.10")
     return "\n".join(lines)
 
 
-RESUME_KEYS = ("boxes", "rules", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
+RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
 
 
 def episode_from_dict(d: dict) -> EpisodeResult:
@@ -665,29 +674,35 @@ def git_commit() -> str:
 
 
 # ---------------------------------------------------------------------------- CLI
+def _rrd_path(value: str):
+    return "none" if value.lower() == "none" else output_path(value)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m eval.real_sim", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m eval.real_sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--boxes", default="env2r", help="env2r (physical catalogue), env2 (a catalogue is derived) or a box-set JSON path")
     p.add_argument("--policy", nargs="+", default=None, help=f"one or more of {', '.join(POLICIES)} (default: h2rl heuristic)")
     p.add_argument("--episodes", type=int, default=None, help=f"episodes per policy (default: {DEFAULT_EPISODES}; --sweep: 2 per point)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--rules", default="literal", help=f"grid rule set: {', '.join(RULESETS)} (default: %(default)s)")
+    p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}",
+                   help="whether a box may turn 90 deg about z (default: the rule set's, on)")
     p.add_argument("--buffer", type=int, default=0, help="buffer control with k waiting boxes, 1..5 (learned policies)")
     p.add_argument("--lookahead", type=int, default=0, metavar="K",
                    help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
                         "after-state value over the next box (agents.lookahead); 0 = off")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--opening", choices=("on", "off"), default="off",
-                   help="2x2 opening of the perceived levels (twin.perception.open_levels; README: measured, off by default)")
+                   help="2x2 opening of the perceived levels (twin.perception.open_levels; docs/main-job.md: measured, off by default)")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
     p.add_argument("--max-boxes", type=int, default=DEFAULT_MAX_BOXES, help="boxes per episode at most (the twin's slot pool)")
-    p.add_argument("--rrd", default="runs/real_sim.rrd", help="rerun recording path; 'none' to skip (default: %(default)s)")
+    p.add_argument("--rrd", type=_rrd_path, default=None, help=f"rerun recording path; 'none' to skip (default: {DEFAULT_RRD})")
     p.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
-    p.add_argument("--json", default=None, help="write every number (summary and per episode/box) to this JSON file")
-    p.add_argument("--device", default="cpu", help="torch device of the learned agents (cpu, cuda)")
-    p.add_argument("--sweep", default=None, help="robustness sweep instead: noise or calibration (eval.real_sweep)")
-    p.add_argument("--out-dir", default="runs/real_sweep", help="--sweep: where the table JSON and PNG go (default: %(default)s)")
+    p.add_argument("--json", type=output_path, default=None, help="write every number (summary and per episode/box) to this JSON file")
+    p.add_argument("--device", type=device, default="cpu", help="torch device of the learned agents (cpu, cuda)")
+    p.add_argument("--sweep", default=None, choices=("noise", "calibration"), help="robustness sweep instead: noise or calibration (eval.real_sweep)")
+    p.add_argument("--out-dir", type=output_dir, default="runs/real_sweep", help="--sweep: where the table JSON and PNG go (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue a killed run from its partial --json (same settings)")
     p.add_argument("--workers", type=int, default=None,
                    help="episodes run at once in worker processes (default: one per core; 1: in this process); the "
@@ -718,7 +733,7 @@ def make_setup(args) -> Setup:
     if args.lookahead < 0:
         raise RealSimError(f"--lookahead must be >= 0 (0 = off), got {args.lookahead}")
     try:
-        rs = get_ruleset(args.rules)
+        rs = get_ruleset(args.rules, rotation=args.rotation)
     except ValueError as e:
         raise RealSimError(f"--rules: {e}") from None
     try:
@@ -734,8 +749,13 @@ def make_setup(args) -> Setup:
         cal = load_calibration(args.calibration)
     except CalibrationError as e:
         raise RealSimError(f"--calibration: {e}") from None
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise RealSimError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    cal_bin = tuple(float(v) for v in cal.bin_mm)
+    box_bin = tuple(float(n * grid_set.cell_mm) for n in grid_set.bin_size)
+    if cal_bin != box_bin:
+        mm = lambda b: " x ".join(f"{v:g}" for v in b)  # noqa: E731
+        raise RealSimError(f"--boxes {args.boxes}: its bin is {mm(box_bin)} mm, the cell's calibration "
+                           f"({cal.path or 'default'}) is for a {mm(cal_bin)} mm bin; use a box set for that bin "
+                           f"(env2r, env2) or a --calibration measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on")
 
@@ -828,10 +848,11 @@ def run(args) -> dict:
     from eval.parallel import ordered_map
 
     setup = make_setup(args)
-    rrd = None if str(args.rrd).lower() == "none" else args.rrd
+    rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
     cache: dict = {}
     doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
+           "rotation": "on" if setup.ruleset.rules.rotation else "off",
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "rrd": rrd,

@@ -10,7 +10,6 @@ set beside ours on the same rule set.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -132,7 +131,9 @@ def render(results: Path = RESULTS) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.report", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.report", description=__doc__.split("\n\n")[0])
     p.add_argument("--check", action="store_true", help="compare instead of write; exit 1 where the page is stale")
     a = p.parse_args(argv)
     text = render()

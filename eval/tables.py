@@ -10,7 +10,6 @@ greedy actions under the env's feasibility mask. SU is mean +- standard error, i
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -131,16 +130,18 @@ def markdown(res: dict) -> str:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m eval.tables", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser, output_path, seed
+
+    p = Parser(prog="python -m eval.tables", description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="+", default=["env1", "env2"])
     p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--buffers", type=int, nargs="*", default=[1, 2, 3, 4, 5])
     p.add_argument("--checkpoint-dir", default=None, help="folder with <env>_student.pt / <env>_ppo.pt (default: agents/checkpoints)")
     p.add_argument("--rulesets", nargs="+", default=["literal", "paper"], help="agents.policy.RULESETS names")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", action="store_true", help="print the raw numbers as JSON instead of markdown")
-    p.add_argument("--out", default=None, help="also write the markdown to this file (atomically)")
+    p.add_argument("--out", type=output_path, default=None, help="also write the markdown to this file (atomically)")
     a = p.parse_args(argv)
     if a.episodes < 2:
         p.error(f"--episodes {a.episodes}: need at least 2 for a standard error (the tables use >= 100)")

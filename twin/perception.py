@@ -43,6 +43,20 @@ SUB_STATS = ("mean", "max")
 DEFAULT_CALIBRATION = Path(__file__).resolve().parent.parent / "assets" / "calibration" / "default.json"
 
 
+CELL_BIN_MM = (300.0, 300.0, 300.0)  # inner bin of the shipped cell, assets/cell/cell.xml
+
+
+class CameraFailure(RuntimeError):
+    """A depth frame perception cannot read: the camera sees too little of the bin, or its depth is not in metres.
+    The message names what was measured."""
+
+
+# share of the bin's sub-cells with a depth point below which a frame is refused (Perception); twin frames of env2r
+# episodes see 0.67-0.71 with the default and the high noise preset
+MIN_SEEN = 0.2
+MAX_DEPTH_M = 20.0  # [m] a median valid depth above this is not metres (a D435i reads at most ~10 m)
+
+
 class CalibrationError(ValueError):
     """A calibration file that cannot be used; the message names the problem and the fix."""
 
@@ -53,7 +67,8 @@ class Calibration:
 
     intrinsics: the depth camera's; T_bin_cam: 4x4, OpenCV camera frame -> bin frame (metres);
     T_base_cam: 4x4 robot base <- camera, or None; noise: the fitted noise block (NoiseSpec keys) or None;
-    source: "twin" | "real"; path: the file it came from, or None.
+    source: "twin" | "real"; path: the file it came from, or None; bin_mm: inner size (W, L, H) [mm] of the
+    bin T_bin_cam was measured for (files without it: the shipped cell's, CELL_BIN_MM).
     """
 
     intrinsics: Intrinsics
@@ -63,6 +78,7 @@ class Calibration:
     source: str = "twin"
     method: str = ""
     path: str | None = None
+    bin_mm: tuple[float, float, float] = CELL_BIN_MM
 
     def to_dict(self, created: str | None = None, residuals: dict | None = None, inputs: dict | None = None) -> dict:
         return {
@@ -72,6 +88,7 @@ class Calibration:
             "camera": self.intrinsics.to_dict(),
             "T_bin_cam": np.asarray(self.T_bin_cam).tolist(),
             "T_base_cam": None if self.T_base_cam is None else np.asarray(self.T_base_cam).tolist(),
+            "bin_mm": [float(v) for v in self.bin_mm],
             "noise": self.noise, "residuals": residuals or {}, "inputs": inputs or {},
         }
 
@@ -112,7 +129,15 @@ def parse_calibration(doc, src: str = "<dict>", path: str | None = None) -> Cali
     noise = doc.get("noise")
     if noise is not None and not isinstance(noise, dict):
         raise CalibrationError(f"calibration {src}: 'noise' must be an object of noise keys or null")
-    return Calibration(intr, T_bin_cam, T_base_cam, noise, str(doc.get("source", "twin")), str(doc.get("method", "")), path)
+    bin_mm = doc.get("bin_mm", CELL_BIN_MM)
+    try:
+        bin_mm = tuple(float(v) for v in bin_mm)
+    except (TypeError, ValueError):
+        bin_mm = ()
+    if len(bin_mm) != 3 or not all(np.isfinite(v) and v > 0 for v in bin_mm):
+        raise CalibrationError(f"calibration {src}: 'bin_mm' must be the bin's inner [W, L, H] in mm, three positive numbers")
+    return Calibration(intr, T_bin_cam, T_base_cam, noise, str(doc.get("source", "twin")), str(doc.get("method", "")), path,
+                       bin_mm)
 
 
 def load_calibration(path: str | Path | None = None) -> Calibration:
@@ -180,14 +205,16 @@ class Perception:
         is hidden can still show one row of a box's vertical face (measured: with 3, one such cell in 99
         clean packing frames read 46 mm low, ``eval.bench_perception --scene sequence --noise none``);
     sub_stat: "mean" (default) or "max" of the points in a sub-cell (see ``sub_heights``);
+    min_seen: a frame in which fewer of the bin's sub-cells have a depth point raises ``CameraFailure`` (so does
+        depth that is not in metres), instead of reading as an empty bin or returning the prior;
     opening: remove isolated raised cells with a 2x2 grayscale opening of the levels (see ``open_levels``).
         Off by default: on 30 env2r episodes (seed 0) of the shipped H2RL agent it changed executed SU
         from 49.51 to 49.69 %, within noise, and let one decision through that the true grid rejects
-        (README, "Perception opening").
+        (docs/main-job.md, "Perception opening").
     """
 
     def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 6,
-                 opening: bool = False, sub_stat: str = "mean"):
+                 opening: bool = False, sub_stat: str = "mean", min_seen: float = MIN_SEEN):
         if sub_stat not in SUB_STATS:
             raise CalibrationError(f"sub_stat {sub_stat!r}: choose one of {', '.join(SUB_STATS)}")
         self.sub_stat = sub_stat
@@ -196,6 +223,7 @@ class Perception:
         self.rule = rule
         self.inset_m = inset_m
         self.min_sub = min_sub
+        self.min_seen = float(min_seen)
         intr = calibration.intrinsics
         W, L, H = rule.bin_cells
         c = rule.cell_m
@@ -239,7 +267,11 @@ class Perception:
             raise CalibrationError(f"depth image is {depth.shape}, the calibration is for {(intr.height, intr.width)}")
         v0, v1, u0, u1 = self.crop
         z = depth[v0:v1, u0:u1].reshape(-1).astype(np.float64)
-        ok = z > 0
+        ok = np.isfinite(z) & (z > 0)  # 0, NaN and inf are holes
+        if ok.any():
+            med = float(np.median(z[ok]))
+            if med > MAX_DEPTH_M:
+                raise CameraFailure(f"depth frame: median depth {med:g} is not in metres (mm? divide by 1000)")
         return self._t + self._rays_bin[ok] * z[ok, None]
 
     def sub_heights(self, depth: np.ndarray) -> np.ndarray:
@@ -284,6 +316,10 @@ class Perception:
         W, L, _ = self.rule.bin_cells
         s = self.rule.sub
         seen = (~np.isnan(sub)).reshape(W, s, L, s).sum(axis=(1, 3))
+        seen_fraction = float(seen.sum() / (W * L * s * s))
+        if seen_fraction < self.min_seen:
+            raise CameraFailure(f"depth frame: the camera sees {100 * seen_fraction:.1f} % of the bin's sub-cells, under "
+                                f"the {100 * self.min_seen:.0f} % a frame needs (blind, covered or misaimed camera)")
         h = self.rule.cell_heights(sub)
         hole = seen < self.min_sub
         h = np.where(hole, np.nan, h)
@@ -295,7 +331,7 @@ class Perception:
         lv = self.rule.levels(h)
         if self.opening:
             lv = open_levels(lv)
-        return PerceivedHeightmap(lv, h, hole, float(seen.sum() / (W * L * s * s)))
+        return PerceivedHeightmap(lv, h, hole, seen_fraction)
 
 
 def open_levels(levels: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """agents.train: tiny-budget runs of each command, teacher -> student critic, resume after kill, bad input."""
 import csv
+import json
 import signal
 import subprocess
 import sys
@@ -84,6 +85,24 @@ def test_resume_after_kill_loses_at_most_one_interval(tmp_path):
     steps = [int(r[0]) for r in csv.reader(open(rd / "logs/scalars/loss/objective.csv"))]
     assert steps == sorted(set(steps))  # rows after the checkpoint were dropped, none duplicated
     assert steps[-1] == step + 128
+
+
+def test_sigterm_checkpoints_and_exits_143(tmp_path):
+    """A scheduler's SIGTERM: the run writes its checkpoint, says so in one line, and exits 128 + 15."""
+    rd = tmp_path / "r"
+    cmd = [sys.executable, "-m", "agents.train", "ppo", *TINY, "--run-dir", str(rd), "--total-steps", "100000000",
+           "--ckpt-every", "1000", "--eval-every", "0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    logs = rd / "logs"
+    deadline = time.time() + 60
+    while time.time() < deadline and not any(logs.rglob("objective.csv")):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1].startswith("agents.train: stopped by SIGTERM at step ")
+    step = train.load_checkpoint(rd / "checkpoint.pt")["step"]
+    assert step > 0 and json.loads(out.strip().splitlines()[-1])["step"] == step
 
 
 def test_truncate_logs_reaches_nested_metric_folders(tmp_path):

@@ -36,9 +36,12 @@ def test_every_variant_reads_clean_frames_exactly(frames):
         assert r["wrong_pct"] == 0.0 and r["above_pct"] == 0.0, r
 
 
-def test_a_blind_frame_is_scored_wrong(frames):
+def test_a_blind_frame_is_refused(frames):
+    """A blind frame would read the boxes' cells as the floor; perception refuses it instead."""
+    from twin.perception import CameraFailure
+
     fr, cal = frames
     blind = [(n, e, np.zeros_like(d), h) for n, e, d, h in fr]
     shipped = next(v for v in VARIANTS if v[0].endswith("min_sub 6, mean"))
-    r = score(blind, cal, BS.bin_size, BS.cell_mm / 1000.0, shipped)
-    assert r["wrong_pct"] > 10.0  # the boxes' cells read as the floor
+    with pytest.raises(CameraFailure, match="sees 0.0 %"):
+        score(blind, cal, BS.bin_size, BS.cell_mm / 1000.0, shipped)

@@ -227,3 +227,47 @@ def test_opening_removes_specks_and_keeps_box_heightmaps():
     noisy[10, 1] = 1  # an isolated floor cell one level up
     noisy[11, 3:5] = 1  # a 1x2 speck
     assert np.array_equal(open_levels(noisy), h)
+
+
+@pytest.mark.parametrize("frame, needle", [
+    (lambda d: np.zeros_like(d), "sees 0.0 %"),
+    (lambda d: np.full_like(d, np.nan), "sees 0.0 %"),
+    (lambda d: np.full_like(d, np.inf), "sees 0.0 %"),
+    (lambda d: d * 1000.0, "not in metres"),
+])
+def test_blind_or_wrong_unit_frame_raises_instead_of_an_empty_bin(scene, frame, needle):
+    """A dead camera, a frame of NaN / inf, or depth in mm: CameraFailure, with or without a prior (never the
+    prior handed back, never an empty bin)."""
+    from twin.perception import CameraFailure
+
+    _, _, depth, cal = scene
+    per = Perception(cal, RULE)
+    good = per(depth)
+    assert good.seen_fraction > 0.5 and good.heightmap.max() > 0
+    for prior in (None, good):
+        with pytest.raises(CameraFailure, match=needle):
+            per(frame(depth), prior=prior)
+
+
+def test_camera_failure_ends_the_episode_as_camera_failed(monkeypatch):
+    """In the twin, a camera that goes blind mid-episode ends it as `camera_failed`, with the measured share."""
+    from eval import real_sim
+    from twin import camera
+
+    args = real_sim.build_parser().parse_args(["--policy", "heuristic", "--max-boxes", "4", "--workers", "1", "--noise", "none"])
+    args.episodes = 1
+    setup = real_sim.make_setup(args)
+    calls = {"n": 0}
+    real = camera.CameraRenderer.depth
+
+    def failing(self, data):
+        calls["n"] += 1
+        d = real(self, data)
+        return d if calls["n"] < 2 else np.zeros_like(d)
+
+    monkeypatch.setattr(camera.CameraRenderer, "depth", failing)
+    pol = real_sim.build_policy("heuristic", setup, 0, None, "cpu", {})
+    res = real_sim.run_episode(setup, "heuristic", pol, 0, real_sim.Recorder(None))
+    assert res.end == "camera_failed" and "sees 0.0 %" in res.end_detail
+    assert len(res.steps) == 1 and res.steps[0].outcome == "placed"
+    assert real_sim.summarise([res])["ends"] == {"camera_failed": 1}

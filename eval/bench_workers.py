@@ -1,0 +1,71 @@
+"""The main job with episodes in worker processes against one after another, in one run.
+
+    python -m eval.bench_workers [--workers 2] [--episodes 10] [--out docs/results/bench_workers.json] [-- ARGS]
+
+Runs `python -m eval.real_sim ARGS --workers 1`, then the same with `--workers N`, each with its recording and
+--json, and reports both wall times, the speed-up and whether every per-episode number (wall times aside) is the
+same. Take it with nothing else running on the machine. Exit 1 if the numbers differ.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _strip(v):
+    if isinstance(v, dict):
+        return {k: _strip(x) for k, x in v.items() if "wall" not in k and k not in ("command", "workers", "rrd")}
+    if isinstance(v, list):
+        return [_strip(x) for x in v]
+    return v
+
+
+def main(argv=None) -> int:
+    from agents.cli import Parser, output_path, positive_int
+    from eval.parallel import default_workers
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    own = argv[:argv.index("--")] if "--" in argv else argv
+    p = Parser(prog="python -m eval.bench_workers", description=__doc__.split("\n\n")[0])
+    p.add_argument("--workers", type=positive_int, default=default_workers())
+    p.add_argument("--episodes", type=positive_int, default=10)
+    p.add_argument("--out", type=output_path, default=None, help="write the result JSON here (atomically)")
+    a = p.parse_args(own)
+    load = os.getloadavg()[0]  # 1-min load average before the runs: ~0 when nothing else runs
+    runs = {}
+    with tempfile.TemporaryDirectory() as d:
+        for w in (1, a.workers):
+            js, rrd = Path(d) / f"w{w}.json", Path(d) / f"w{w}.rrd"
+            cmd = [sys.executable, "-m", "eval.real_sim", "--episodes", str(a.episodes), *extra, "--workers", str(w),
+                   "--json", str(js), "--rrd", str(rrd), "--quiet"]
+            t0 = time.perf_counter()
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if r.returncode != 0:
+                print(f"error: {' '.join(cmd[1:])} exited {r.returncode}: {r.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+                return 2
+            runs[w] = {"wall_s": round(wall, 1), "doc": json.loads(js.read_text()), "rrd_bytes": os.path.getsize(rrd)}
+            print(f"--workers {w}: {wall:.1f} s", file=sys.stderr, flush=True)
+    one, many = runs[1], runs[a.workers]
+    same = _strip(one["doc"]["episodes_detail"]) == _strip(many["doc"]["episodes_detail"])
+    out = {"command": "python -m eval.bench_workers " + " ".join(argv), "episodes": a.episodes, "workers": a.workers,
+           "cpus": default_workers(), "args": extra, "wall_s": {"1": one["wall_s"], str(a.workers): many["wall_s"]},
+           "speedup": round(one["wall_s"] / many["wall_s"], 2), "same_numbers": same,
+           "exec_su": {n: s.get("exec_su") for n, s in one["doc"]["policies"].items()},
+           "load_before": round(load, 2)}
+    if a.out:
+        from agents.atomic import atomic_json
+
+        atomic_json(out, a.out)
+    print(json.dumps(out))
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

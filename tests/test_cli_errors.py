@@ -1,0 +1,87 @@
+"""Bad input across the command lines: each gives exit status 2 (or 1 where stated), one line on stderr, no
+traceback, before any work, and leaves an output file that already existed as it was."""
+import contextlib
+import importlib
+import io
+import json
+
+import pytest
+
+SENTINEL = "already here\n"
+
+# (module, argv, what the one line must name); {out} is a file that already exists, {dir} an existing folder,
+# {huge} a box set with a 100 m bin
+CASES = [
+    # output paths: a folder, a missing folder, a read-only folder
+    ("eval.grid", ["--trace", "{dir}"], "directory"),
+    ("eval.grid", ["--trace", "/no/such/dir/t.jsonl"], "does not exist"),
+    ("eval.real_sim", ["--json", "{dir}"], "directory"),
+    ("eval.real_sim", ["--json", "/no/such/dir/x.json"], "does not exist"),
+    ("eval.real_sim", ["--rrd", "/no/such/dir/x.rrd"], "does not exist"),
+    ("eval.real_sim", ["--rrd", "/proc/boxtwin.rrd"], "not writable"),
+    ("eval.tables", ["--out", "/no/such/dir/t.md"], "does not exist"),
+    ("eval.tables", ["--out", "{dir}"], "directory"),
+    ("eval.cap", ["--out", "{dir}"], "directory"),
+    ("eval.learners", ["--run", "X=/no/such/run", "--out", "{dir}"], "directory"),
+    ("calibration.run", ["--out", "/no/such/dir/cal.json"], "does not exist"),
+    ("agents.train", ["ppo", "--run-dir", "{out}"], "not a folder"),
+    ("agents.train", ["ppo", "--run-dir", "/proc/boxtwin-run"], "not writable"),
+    # seeds
+    ("eval.grid", ["--seed", "-1"], "seed"),
+    ("eval.grid", ["--seed", str(2 ** 64)], "seed"),
+    ("eval.real_sim", ["--seed", "-1"], "seed"),
+    ("eval.real_sim", ["--seed", str(2 ** 64)], "seed"),
+    ("agents.train", ["ppo", "--seed", "-1"], "seed"),
+    ("agents.train", ["ppo", "--seed", str(2 ** 64)], "seed"),
+    ("eval.cap", ["--seed", "-3"], "seed"),
+    # names
+    ("eval.grid", ["--rules", "nosuch"], "literal, paper, zhao2021"),
+    ("eval.grid", ["--rotation", "maybe"], "on or off"),
+    ("eval.grid", ["--env", "nosuch"], "env1"),
+    ("eval.grid", ["--device", "nosuch"], "--device"),
+    ("eval.real_sim", ["--device", "nosuch"], "--device"),
+    ("eval.real_sim", ["--sweep", "nosuch"], "choose from"),
+    ("eval.real_sim", ["--rules", "nosuch"], "literal, paper, zhao2021"),
+    ("eval.report", ["--rotation", "off"], "unrecognized"),
+    ("eval.real_sim", ["--boxes", "env1"], "cell"),
+    ("agents.train", ["ppo", "--env", "nosuch"], "env1"),
+    ("agents.train", ["ppo", "--rotation", "sideways"], "on or off"),
+    ("agents.train", ["ppo", "--device", "nosuch"], "--device"),
+    ("agents.train", ["student"], "--teacher"),
+    ("eval.cap", ["--rules", "nosuch"], "literal, paper, zhao2021"),
+    ("eval.tables", ["--rulesets", "nosuch"], "literal, paper, zhao2021"),
+    ("eval.learners", ["--run", "X=/no/such/run"], "no checkpoint"),
+    # what the grid or the cell cannot be
+    ("eval.grid", ["--env", "{huge}", "--episodes", "10"], "GiB"),
+    ("agents.train", ["ppo", "--env", "{huge}"], "GiB"),
+    ("eval.real_sim", ["--boxes", "{huge}"], "calibration"),
+]
+
+HUGE = {"name": "huge", "schema": "boxtwin.boxset/1", "description": "a 100 m bin", "source": "tests/test_cli_errors.py",
+        "bin": {"W": 10000, "L": 10000, "H": 100, "cell_mm": 10}, "sides": {"w": [2, 3], "l": [2, 3], "d": [2, 3]}}
+
+
+def _fill(argv, tmp_path):
+    out = tmp_path / "existing.json"
+    out.write_text(SENTINEL)
+    huge = tmp_path / "huge.json"
+    huge.write_text(json.dumps(HUGE))
+    return [a.format(out=out, dir=tmp_path, huge=huge) for a in argv], out
+
+
+@pytest.mark.parametrize("module, argv, needle", CASES, ids=[f"{m} {' '.join(a)}" for m, a, _ in CASES])
+def test_bad_input_one_line(module, argv, needle, tmp_path):
+    argv, existing = _fill(argv, tmp_path)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            rc = importlib.import_module(module).main(argv)
+        except SystemExit as e:
+            rc = e.code
+    text = err.getvalue()
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    assert rc not in (0, None), text
+    assert "Traceback" not in text, text
+    assert len(lines) == 1, text
+    assert needle in lines[0], lines[0]
+    assert existing.read_text() == SENTINEL
