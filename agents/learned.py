@@ -220,7 +220,7 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
     rules = GridRules(support=targs.get("support", 0.9), feasibility=targs.get("feasibility", "support"),
                       rotation=targs.get("rotation", "on") == "on")  # the grid the run trained on
     card["support"] = rules.support
-    card["feasibility"], card["rotation"] = rules.feasibility, "on" if rules.rotation else "off"
+    card["grid_feasibility"], card["rotation"] = rules.feasibility, "on" if rules.rotation else "off"
     if agent.actor is not None:
         from agents.boxes import load_box_set
         from agents.policy import evaluate

@@ -1,6 +1,6 @@
 """The twin's packing cell with calibration boards: in the bin, on the tool, or held by hand (mocap).
 
-Built from the twin's own PackingTask (A's arena/arm/tool, B's D435i), so calibration sees the same
+Built from the twin's own PackingTask (its arena, arm, tool and D435i), so calibration sees the same
 camera, lights and geometry as perception does.
 """
 

@@ -116,7 +116,7 @@ def cell_scene(box_set, placed: list[Placed], seed: int = 0, settle_s: float = 0
     """The shipped cell (twin.task) with ``placed`` boxes put at their grid poses, optionally settled by
     ``settle_s`` [s] of physics with the arm holding home. Returns (model, data, camera name)."""
     from twin.arm import HOME
-    from twin.task import make_environment, quat_yaw  # noqa: F401  (engineer A's cell)
+    from twin.task import make_environment
 
     index = {s.size_mm: k for k, s in enumerate(box_set.skus)}
     env = make_environment(box_set.name, seed=seed, sequence=[index[p.size_mm] for p in placed], max_boxes=max(len(placed), 1))

@@ -14,7 +14,7 @@ import sys
 import time
 
 from agents.boxes import BoxSetError, load_box_set
-from agents.cli import Parser, output_path, seed
+from agents.cli import Parser, on_off, output_path, seed
 from agents.policy import RULESETS, get_ruleset, make_policy
 from agents.search import oracle_search
 from agents.stats import mean_sem
@@ -28,6 +28,7 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=8, help="beam width (partial packings kept per box)")
     p.add_argument("--max-children", type=int, default=128, help="candidate placements built per box")
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)}")
+    p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}", help="default: the rule set's (on)")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
         p.error("--episodes, --width and --max-children must be >= 1")
     try:
         bs = load_box_set(a.env)
-        rs = get_ruleset(a.rules)
+        rs = get_ruleset(a.rules, rotation=a.rotation)
     except (BoxSetError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
     better = {n: sum(s > o + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
     found = {k: res.source.count(k) for k in sorted(set(res.source))}
     m, se = mean_sem(res.su)
-    out = {"env": a.env, "rules": a.rules, "episodes": a.episodes, "seed": a.seed, "width": a.width,
+    out = {"env": a.env, "rules": a.rules, "rotation": "on" if rs.rules.rotation else "off", "episodes": a.episodes, "seed": a.seed, "width": a.width,
            "max_children": a.max_children, "search_wall_s": round(search_s, 1), "best_found_by": found,
            "search": {"mean": m, "sem": se, "boxes_mean": sum(res.boxes) / len(res.boxes), "per_episode": res.su},
            "online": {n: dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n],

@@ -182,6 +182,7 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--search-episodes", type=int, default=100, help="episodes the offline search runs on (0: none)")
+    p.add_argument("--label", default="", help="what distinguishes these runs (network, features), shown in the report")
     p.add_argument("--search-width", type=int, default=16, help="the search's beam width")
     p.add_argument("--search-children", type=int, default=512, help="candidate placements the search builds per box")
     p.add_argument("--out", type=output_path, default=None, help="JSON path (written atomically); a .md beside it")
@@ -222,6 +223,8 @@ def main(argv=None) -> int:
         return 2
     summary = summarise(doc)
     doc["summary"] = summary
+    if a.label:
+        doc["label"] = a.label
     md = markdown(doc, summary)
     if a.out:
         from agents.atomic import atomic_json, atomic_write_text

@@ -62,7 +62,8 @@ def _peer_table(pub: dict, docs: dict) -> str:
              "|---|" + "---:|" * (len(rots) + 1)]
     keys = list(dict.fromkeys(k for r in rots for k in sums[r]["rows"]))
     for k in keys:
-        lines.append(f"| {k} | " + " | ".join(cell(r, k) for r in rots) + " | |")
+        name = f"H2RL + {k} (chooses among {int(k.split('-')[1]) + 1} boxes: not BPP-1)" if k.startswith("buffer-") else k
+        lines.append(f"| {name} | " + " | ".join(cell(r, k) for r in rots) + " | |")
     if all(docs[r].get("search") for r in rots):
         lines.append("| search (offline yardstick, first " + "/".join(str(docs[r]["search"]["episodes"]) for r in rots)
                      + " episodes) | " + " | ".join(pct(sum(docs[r]["search"]["su"]) / len(docs[r]["search"]["su"]))
@@ -83,6 +84,17 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += ["## Training throughput", "", f"`{doc.get('command', 'python -m eval.bench_train')}`", "",
                 bench_train.markdown(doc)]
+    f = results / "bench_workers.json"
+    if f.is_file():
+        doc = _load(f)
+        w = doc["workers"]
+        out += ["## Main job in worker processes", "", f"`{doc['command']}`", "",
+                f"`python -m eval.real_sim {' '.join(doc['args'])}` with {doc['episodes']} episodes per policy on "
+                f"{doc['cpus']} cores (1-min load average before the runs: {doc['load_before']}):", "",
+                "| workers | wall s | speed-up | per-episode numbers |", "|---:|---:|---:|---|",
+                f"| 1 | {doc['wall_s']['1']} | 1.00 | |",
+                f"| {w} | {doc['wall_s'][str(w)]} | {doc['speedup']:.2f} | "
+                f"{'the same as with 1 worker' if doc['same_numbers'] else 'DIFFERENT from 1 worker'} |", ""]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
@@ -102,6 +114,9 @@ def render(results: Path = RESULTS) -> str:
             flags += f" --search-episodes {doc['search']['episodes']}"
             if "width" in doc["search"]:
                 flags += f" --search-width {doc['search']['width']} --search-children {doc['search']['max_children']}"
+        if doc.get("label"):
+            flags += f" --label {doc['label']!r}"
+            rot += f" ({doc['label']})"
         out += [f"## Learned packers: {doc['env']}, rules {doc['rules']}{rot}", "",
                 f"`python -m eval.learners --env {doc['env']} --rules {doc['rules']}{flags} "
                 + " ".join(f"--run {k}={','.join(s['path'] for s in v)}" for k, v in doc["learned"].items())

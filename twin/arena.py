@@ -1,7 +1,7 @@
 """The packing cell as a composer arena: table, bin sized from the box set, pick station, camera.
 
 Geometry and its sources are in assets/cell/cell.xml; this module only resizes the bin for a box
-set and mounts the D435i (B's assets/d435i/d435i.xml when present)."""
+set and mounts the D435i (assets/d435i/d435i.xml when present)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -109,7 +109,7 @@ class PackingTask(composer.Task):
         self._renderers = {}
         self._task_observables = {}
         if camera_observables:
-            # B's renderer (mujoco.Renderer: metric depth along the optical axis), one per camera and model
+            # twin.camera's renderer (mujoco.Renderer: metric depth along the optical axis), one per camera and model
             from twin.camera import CameraRenderer
 
             def render(kind: str, camera: str):

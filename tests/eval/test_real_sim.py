@@ -131,7 +131,6 @@ def test_same_seed_same_numbers_in_process_and_in_workers(short_run, tmp_path):
     (["--policy", "ppo", "--checkpoint", "/nonexistent/x.pt"], "not found"),
     (["--policy", "heuristic", "--checkpoint", "x.pt"], "--checkpoint"),
     (["--max-boxes", "0"], "--max-boxes"),
-    (["--sweep", "gravity"], "--sweep"),
     (["--buffer", "9"], "--buffer"),
     (["--policy", "heuristic", "--buffer", "2"], "learned critic"),
     (["--lookahead", "-2"], "--lookahead"),

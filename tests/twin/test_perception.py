@@ -200,7 +200,7 @@ def test_shipped_default_calibration_and_perception_in_the_cell():
     pytest.importorskip("twin.task")
     from eval.bench_perception import cell_scene
 
-    # the LAYOUT put into engineer A's cell and settled 0.3 s under gravity with the arm at home
+    # the LAYOUT put into the twin's cell and settled 0.3 s under gravity with the arm at home
     m, d, camera = cell_scene(BS, [Placed(SKU[s].size_mm, x, y, r, z) for s, x, y, r, z in LAYOUT], settle_s=0.3)
     live = calibration_from_model(m, d, camera=camera)
     shipped = load_calibration()
