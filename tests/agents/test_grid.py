@@ -3,18 +3,11 @@ import numpy as np
 import pytest
 import torch
 
-from agents import grid_kernel
 from agents.grid import feasibility_mask, flat_to_rxy, place, rxy_to_flat
 
 
-@pytest.fixture(autouse=True, params=["cpp", "torch"])
-def kernel(request, monkeypatch):
-    """Every rule test runs on both paths: the compiled CPU kernel and pure torch."""
-    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "auto")
-    if request.param == "cpp" and grid_kernel.get() is None:
-        pytest.skip("the grid kernel could not be built here (no C++ compiler?)")
-    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", request.param)
-    return request.param
+# every test here runs on both grid paths (tests/agents/conftest.py)
+pytestmark = pytest.mark.usefixtures("both_grid_paths")
 
 
 def brute_mask(h, box, H, support=0.9):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from agents import grid_kernel
 from agents.boxes import load_box_set
 from agents.grid import GridRules, feasibility_mask
 from agents.policy import evaluate, get_ruleset, make_policy
@@ -14,13 +13,8 @@ from agents.policy import evaluate, get_ruleset, make_policy
 ZHAO = GridRules(feasibility="zhao2021")
 
 
-@pytest.fixture(autouse=True, params=["cpp", "torch"])
-def kernel(request, monkeypatch):
-    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "auto")
-    if request.param == "cpp" and grid_kernel.get() is None:
-        pytest.skip("the grid kernel could not be built here (no C++ compiler?)")
-    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", request.param)
-    return request.param
+# every test here runs on both grid paths (tests/agents/conftest.py)
+pytestmark = pytest.mark.usefixtures("both_grid_paths")
 
 
 def check_box(plain, sx, sy, px, py, sz, W, L, H):
