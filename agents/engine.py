@@ -41,6 +41,15 @@ BYTES_PER_PLACEMENT = 16
 MAX_MASK_BYTES = 4 * 2 ** 30
 
 
+def check_mask_budget(W: int, L: int, batch_size: int, buffer: int = 0) -> None:
+    """ValueError (one line, with the fix) when a batch's placement masks would exceed MAX_MASK_BYTES."""
+    need = int(batch_size) * (buffer + 1) * 2 * W * L * BYTES_PER_PLACEMENT
+    if need > MAX_MASK_BYTES:
+        raise ValueError(f"a {W} x {L}-cell bin with {int(batch_size)} episodes at once needs about "
+                         f"{need / 2 ** 30:.1f} GiB for its placement masks, over the {MAX_MASK_BYTES / 2 ** 30:.0f} GiB "
+                         f"limit; run fewer episodes at once (--batch, --num-envs) or use a coarser cell")
+
+
 class PackingBatch:
     def __init__(
         self,
@@ -57,11 +66,7 @@ class PackingBatch:
             raise ValueError(f"bin height {self.H} cells exceeds the grid's limit of 126")
         if buffer < 0:
             raise ValueError(f"buffer must be >= 0, got {buffer}")
-        need = int(batch_size) * (buffer + 1) * 2 * self.W * self.L * BYTES_PER_PLACEMENT
-        if need > MAX_MASK_BYTES:
-            raise ValueError(f"a {self.W} x {self.L}-cell bin with {int(batch_size)} episodes at once needs about "
-                             f"{need / 2 ** 30:.1f} GiB for its placement masks, over the {MAX_MASK_BYTES / 2 ** 30:.0f} GiB "
-                             f"limit; run fewer episodes at once (--batch) or use a coarser cell")
+        check_mask_budget(self.W, self.L, batch_size, buffer)
         self.B, self.rules, self.k_buffer = int(batch_size), rules, int(buffer)
         self.device = torch.device(device)
         self.stream = BoxStream(self.box_set, seed, self.device)

@@ -169,7 +169,7 @@ def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rule
     while done < episodes:
         actions = policy(batch)
         if tracer is not None:
-            tracer.before(actions, active)
+            tracer.before(actions)
         res = batch.step(actions)
         steps += int(active.sum())
         ended = res.terminated & active
@@ -214,7 +214,7 @@ class _Tracer:
     def _rec(self, e: int) -> dict:
         return self.open.setdefault(e, {"boxes": [], "decisions": []})
 
-    def before(self, actions, active):
+    def before(self, actions):
         self.boxes = self.batch.box.tolist()
         self.actions = actions.tolist()
         self.episodes = self.batch.episode.tolist()

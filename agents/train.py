@@ -160,12 +160,12 @@ def parse_args(argv=None) -> Args:
         bs = load_box_set(args.env)
     except BoxSetError as e:
         p.error(f"--env: {e}")
-    from agents.engine import BYTES_PER_PLACEMENT, MAX_MASK_BYTES
+    from agents.engine import check_mask_budget
 
-    W, L, _ = bs.bin_size
-    if args.num_envs * 2 * W * L * BYTES_PER_PLACEMENT > MAX_MASK_BYTES:
-        p.error(f"--env {args.env}: a {W} x {L}-cell bin with --num-envs {args.num_envs} needs more than the grid's "
-                f"{MAX_MASK_BYTES / 2 ** 30:.0f} GiB for its placement masks; lower --num-envs or use a coarser cell")
+    try:
+        check_mask_budget(bs.bin_size[0], bs.bin_size[1], args.num_envs)
+    except ValueError as e:
+        p.error(f"--env {args.env}: {e}")
     if not args.run_dir:
         args.run_dir = f"runs/{args.algo}_{Path(args.env).stem}_s{args.seed}"
         try:
