@@ -38,11 +38,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.boxes import BoxSet, BoxSetError, Sku, load_box_set
+from agents.boxes import BoxSet, BoxSetError, load_box_set
 from agents.cli import Parser, device, on_off, output_dir, output_path, seed
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS, get_ruleset, make_policy
 from agents.atomic import atomic_json  # noqa: F401  (eval.real_sweep imports it from here)
 from agents.stats import mean_sem
+from twin.episode import FATAL, episode_seeds, executed_su, twin_catalogue
+from twin.episode import episode_sequence as twin_episode_sequence
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
@@ -50,8 +52,6 @@ DEFAULT_RRD = "runs/real_sim.rrd"
 DEFAULT_MAX_BOXES = 30  # slot pool of the twin; env2r episodes place ~5-15 boxes on the grid
 # the paper's Env-2-r row (real robot, SU %)
 PAPER_ENV2R = {"heuristic": 58.93, "noisy-heuristic": 47.58, "ppo": 27.75, "h2rl": 59.10}
-# outcomes after which the cell cannot go on packing as planned: the episode ends, named by the outcome
-FATAL = ("toppled", "not_resting", "outside_bin", "dropped", "no_seal", "ik_failed")
 
 
 class RealSimError(ValueError):
@@ -77,35 +77,9 @@ class Setup:
     opening: bool = False       # twin.perception.Perception(opening=...): 2x2 opening of the perceived levels
 
 
-def twin_catalogue(bs: BoxSet, clearance_mm: float = 2.0, grammage_kg_m2: float = 0.45,
-                   fill_kg_m3: float = 180.0) -> tuple[BoxSet, dict | None]:
-    """A physical catalogue for the twin. A catalogue set is returned as is; a side-distribution set
-    (env2) gets one SKU per side combination, each side `clearance_mm` [mm] under its cells, with the
-    mass model of assets/boxes/env2r.json (board [kg/m^2], fill [kg/m^3]) and env2r's friction."""
-    if bs.skus is not None:
-        return bs, None
-    skus, index = [], {}
-    for w in bs.sides[0]:
-        for l in bs.sides[1]:
-            for d in bs.sides[2]:
-                size = tuple(float(s * bs.cell_mm - clearance_mm) for s in (w, l, d))
-                a, b, c = (s / 1000.0 for s in size)
-                mass = ((2 * (a * b + a * c + b * c) + a * b) * grammage_kg_m2 + a * b * c * fill_kg_m3) * 1000.0
-                index[(w, l, d)] = len(skus)
-                skus.append(Sku(f"S{w:02d}-{l:02d}-{d:02d}", size, round(mass), (w, l, d)))
-    friction = bs.friction if bs.friction is not None else load_box_set("env2r").friction
-    return BoxSet(bs.name + "-phys", bs.bin_size, bs.cell_mm, skus=tuple(skus), friction=friction), index
-
-
 def episode_sequence(setup: Setup, episode: int) -> list[int]:
     """Twin SKU indices of boxes 0..max_boxes-1 of `episode` (agents.stream, as the grid draws them)."""
-    from agents.stream import BoxStream
-
-    n = setup.max_boxes
-    cells, sku = BoxStream(setup.grid_set, setup.seed).boxes(torch.full((n,), episode), torch.arange(n))
-    if setup.sku_of_cells is None:
-        return [int(s) for s in sku]
-    return [setup.sku_of_cells[tuple(int(v) for v in c)] for c in cells]
+    return twin_episode_sequence(setup.grid_set, setup.seed, setup.max_boxes, setup.sku_of_cells, episode)
 
 
 def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, device: str, cache: dict):
@@ -181,33 +155,6 @@ class EpisodeResult:
     @property
     def gap(self) -> float:
         return self.planned_su - self.exec_su
-
-
-def resting_inside(tw, tol) -> list[int]:
-    """Placed slots whose box rests inside the bin now: centre over the bin floor, bottom not under it,
-    tilt under the topple limit, still (twin.outcome.Tolerance)."""
-    W, L, _ = tw.box_set.bin_size
-    c, o = tw.c, tw.bin_origin
-    out = []
-    for s in tw.placed:
-        pos, R = tw.box_pose(s)
-        half = tw.m.geom_size[tw.h.box_geom[s]]
-        rel = pos - o
-        bottom = rel[2] - float(np.abs(R[2]) @ half)
-        tilt = float(np.arccos(np.clip(np.max(np.abs(R[2])), -1, 1)))
-        v = float(np.linalg.norm(tw.d.qvel[tw.h.box_dadr[s]:tw.h.box_dadr[s] + 3]))
-        if 0 <= rel[0] <= W * c and 0 <= rel[1] <= L * c and bottom > -0.005 and tilt < tol.topple and v < tol.resting_speed:
-            out.append(s)
-    return out
-
-
-def executed_su(tw) -> tuple[float, float, int]:
-    """(SU in grid cells, SU in physical mm^3, count) of the boxes resting inside the bin."""
-    W, L, H = tw.box_set.bin_size
-    slots = resting_inside(tw, tw.tolerance)
-    cells = sum(int(np.prod(tw.sku(s).cells)) for s in slots)
-    mm3 = sum(float(np.prod(tw.sku(s).size_mm)) for s in slots)
-    return cells / (W * L * H), mm3 / (W * L * H * tw.box_set.cell_mm ** 3), len(slots)
 
 
 # ---------------------------------------------------------------------------- recording
@@ -405,9 +352,8 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     W, L, H = gs.bin_size
     rules = setup.ruleset.rules
     seq = episode_sequence(setup, episode)
-    ss = np.random.SeedSequence([setup.seed, episode])
-    twin_seed, noise_seed = (int(v) for v in ss.generate_state(2))
-    tw = PackingTwin(setup.twin_set, seed=twin_seed % (2 ** 31), max_boxes=setup.max_boxes, sequence=seq)
+    twin_seed, noise_seed = episode_seeds(setup.seed, episode)
+    tw = PackingTwin(setup.twin_set, seed=twin_seed, max_boxes=setup.max_boxes, sequence=seq)
     rng = np.random.default_rng(noise_seed)
     rule = CellRule.from_box_set(gs)
     perception = perception or Perception(setup.calibration, rule, opening=setup.opening)

@@ -1,0 +1,302 @@
+"""The twin as dm_env environments: one step per placement, or one step per servo tick.
+
+``make_placement_env`` is the main job's episode loop as an environment. One step = the arm places
+the held box at a grid action, physics settles, and the next box arrives, is picked and the camera
+looks at the bin. Its observation is what the packer sees: the perceived heightmap, the box in
+cells and the action mask computed on the perceived map. ``make_joint_env`` is the composer task
+driven at the servo: six joint set-points and a suction command per step.
+
+Placement env, episode e under seed s: agents.stream's boxes of episode e (the grid's sequence), a
+twin seeded as eval.real_sim seeds it (twin.episode), so a policy that acts in this env does what it
+does in ``python -m eval.real_sim`` on the same episode. Observations:
+
+  heightmap     int64 [W, L]    perceived levels in cells (0 = bin floor), clipped to [0, H]
+  box           int64 [3]       the held box (w, l, d) in cells
+  action_mask   bool [2*W*L]    feasible actions on the perceived map (agents.grid rules); all False at the end
+  su            float32 [1]     grid volume of the boxes placed so far that came to rest inside the bin / bin volume
+  placement     int32 []        outcome of this step's placement, index into PLACEMENT_OUTCOMES (0 = none)
+  end           int32 []        why the episode ended, index into ENDS (0 = running)
+  depth         float32 [h, w]  the noisy depth frame [m] (include_depth=True)
+  privileged_true_heightmap  int64 [W, L]  the exact map from the true box poses (include_true_heightmap=True):
+                the truth a real cell does not have; named so a policy cannot read it by accident
+
+Action: int64, the flat index a = r*W*L + x*L + y of agents.env.PackingEnv. Reward: the placed box's
+grid volume in cells^3 (``normalize_reward=True``: / bin volume) when it comes to rest inside the
+bin, else 0. The episode terminates (discount 0) when nothing fits the perceived map, on an
+infeasible or out-of-range action (reward 0, as on the grid), on a physical failure (twin.episode.FATAL)
+or when the camera fails; it is truncated (discount 1) after ``max_boxes`` boxes.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import dm_env
+import numpy as np
+import torch
+from dm_env import specs
+
+from agents.boxes import BoxSet, load_box_set
+from agents.grid import GridRules, feasibility_mask, flat_to_rxy
+from twin.episode import FATAL, episode_seeds, episode_sequence, resting_inside, twin_catalogue
+from twin.outcome import Outcome
+
+PLACEMENT_OUTCOMES = ("none",) + tuple(o.value for o in Outcome) + ("infeasible_action",)
+ENDS = ("running", "no_feasible", "infeasible_action", "camera_failed", "max_boxes") + FATAL
+
+
+class TwinEnvError(ValueError):
+    """A bad option of a twin environment; the message names the problem and the fix."""
+
+
+@dataclass(frozen=True)
+class PlacementOptions:
+    """Options of the placement env (the main job's flags: eval.real_sim)."""
+
+    rules: str | GridRules = "literal"     # agents.policy rule-set name, or GridRules
+    rotation: bool | None = None           # override the rule set's rotation switch
+    noise: str | None = "default"          # twin.noise preset or JSON path; None / "none": exact depth
+    calibration: str | None = None         # boxtwin.calibration/1 file; None: assets/calibration/default.json
+    max_boxes: int = 30                    # boxes per episode at most (the twin's slot pool)
+    opening: bool = False                  # twin.perception 2x2 opening of the perceived levels
+    normalize_reward: bool = False
+    include_depth: bool = False
+    include_true_heightmap: bool = False
+    first_episode: int = 0                 # the first reset plays this episode ...
+    episode_stride: int = 1                # ... and each later reset the one `episode_stride` further on
+
+
+@dataclass
+class StepInfo:
+    """What the last step did, for logging: the twin.outcome.PlacementResult (None when nothing was
+    placed), the end reason and its detail, the episode and box index."""
+
+    episode: int
+    k: int
+    result: object = None
+    end: str = "running"
+    detail: str = ""
+
+
+def _rules(rules, rotation) -> GridRules:
+    if isinstance(rules, GridRules):
+        return rules if rotation is None else dataclasses.replace(rules, rotation=bool(rotation))
+    from agents.policy import get_ruleset
+
+    try:
+        return get_ruleset(str(rules), rotation=rotation).rules
+    except ValueError as e:
+        raise TwinEnvError(f"rules: {e}") from None
+
+
+class PlacementEnv(dm_env.Environment):
+    """The placement-level twin (module docstring). box_set: agents.boxes name/path whose bin fits the
+    calibration (env2r; env2 gets a derived physical catalogue); seed: the run seed."""
+
+    def __init__(self, box_set: str | BoxSet = "env2r", seed: int = 0, options: PlacementOptions = PlacementOptions()):
+        from twin.noise import NoiseError, load_noise
+        from twin.perception import CalibrationError, load_calibration
+
+        try:
+            self.grid_set = load_box_set(box_set) if isinstance(box_set, str) else box_set
+        except ValueError as e:
+            raise TwinEnvError(f"box_set: {e}") from None
+        o = options
+        if o.max_boxes < 1:
+            raise TwinEnvError(f"max_boxes must be >= 1, got {o.max_boxes}")
+        if o.episode_stride < 1 or o.first_episode < 0:
+            raise TwinEnvError(f"first_episode must be >= 0 and episode_stride >= 1, got {o.first_episode}, {o.episode_stride}")
+        self.options = o
+        self.rules = _rules(o.rules, o.rotation)
+        self.twin_set, self.sku_of_cells = twin_catalogue(self.grid_set)
+        try:
+            self.noise = load_noise(o.noise)
+            self.calibration = load_calibration(o.calibration)
+        except (NoiseError, CalibrationError) as e:
+            raise TwinEnvError(str(e)) from None
+        W, L, H = self.grid_set.bin_size
+        cal_bin = tuple(float(v) for v in self.calibration.bin_mm)
+        box_bin = tuple(float(n * self.grid_set.cell_mm) for n in self.grid_set.bin_size)
+        if cal_bin != box_bin:
+            raise TwinEnvError(f"box_set {self.grid_set.name!r}: its bin is {box_bin} mm, the calibration is for a "
+                               f"{cal_bin} mm bin; use a box set for that bin (env2r, env2) or a calibration for this one")
+        self.W, self.L, self.H = W, L, H
+        self.n_actions = 2 * W * L
+        self.bin_volume = W * L * H
+        self.seed = int(seed)
+        self.twin = None
+        self.info: StepInfo | None = None
+        self.observation: dict | None = None  # the last timestep's observation
+        self._next_episode = o.first_episode
+        self._cam = None
+        self._reset_next = True
+        self._frame_shape = (self.calibration.intrinsics.height, self.calibration.intrinsics.width)
+
+    # dm_env interface --------------------------------------------------------------------------
+    def observation_spec(self):
+        W, L, H = self.W, self.L, self.H
+        mx = np.array(self.grid_set.max_cells(), np.int64)
+        spec = {
+            "heightmap": specs.BoundedArray((W, L), np.int64, 0, H, name="heightmap"),
+            "box": specs.BoundedArray((3,), np.int64, np.ones(3, np.int64), mx, name="box"),
+            "action_mask": specs.Array((self.n_actions,), bool, name="action_mask"),
+            "su": specs.BoundedArray((1,), np.float32, 0.0, 1.0, name="su"),
+            "placement": specs.DiscreteArray(len(PLACEMENT_OUTCOMES), np.int32, name="placement"),
+            "end": specs.DiscreteArray(len(ENDS), np.int32, name="end"),
+        }
+        if self.options.include_depth:
+            spec["depth"] = specs.Array(self._frame_shape, np.float32, name="depth")
+        if self.options.include_true_heightmap:
+            spec["privileged_true_heightmap"] = specs.BoundedArray((W, L), np.int64, 0, H, name="privileged_true_heightmap")
+        return spec
+
+    def action_spec(self):
+        return specs.DiscreteArray(self.n_actions, np.int64, name="action")
+
+    def reset(self) -> dm_env.TimeStep:
+        from twin.camera import CameraRenderer
+        from twin.heightmap import CellRule
+        from twin.perception import Perception
+        from twin.task import PackingTwin
+
+        self.close()
+        e = self._next_episode
+        self._next_episode += self.options.episode_stride
+        self.episode = e
+        twin_seed, noise_seed = episode_seeds(self.seed, e)
+        seq = episode_sequence(self.grid_set, self.seed, self.options.max_boxes, self.sku_of_cells, e)
+        self.twin = tw = PackingTwin(self.twin_set, seed=twin_seed, max_boxes=self.options.max_boxes, sequence=seq)
+        self._noise_rng = np.random.default_rng(noise_seed)
+        self._perception = Perception(self.calibration, CellRule.from_box_set(self.grid_set), opening=self.options.opening)
+        self._cam = CameraRenderer(tw.m, tw.h.camera)
+        self._prior = None
+        self._k = 0
+        self._placed_volume = 0
+        self._depth = np.zeros(self._frame_shape, np.float32)
+        self._hm = np.zeros((self.W, self.L), np.int64)
+        self._box = np.ones(3, np.int64)
+        self._mask = np.zeros(self.n_actions, bool)
+        self._reset_next = False
+        self.info = StepInfo(e, 0)
+        end = self._next_box()
+        self._pending = end  # an episode that cannot start (a failed first pick) ends at the first step
+        return dm_env.restart(self._observation("none", "running"))
+
+    def step(self, action) -> dm_env.TimeStep:
+        if self._reset_next:
+            return self.reset()
+        tw, k = self.twin, self._k
+        self.info = StepInfo(self.episode, k)
+        if self._pending is not None:
+            return self._last(0.0, "none", *self._pending)
+        a = np.asarray(action)
+        if a.size != 1 or not np.isreal(a).all() or not float(a.reshape(-1)[0]).is_integer():
+            return self._last(0.0, "infeasible_action", "infeasible_action", f"action {action!r} is not one integer index")
+        a = int(a.reshape(-1)[0])
+        if not 0 <= a < self.n_actions or not self._mask[a]:
+            why = "outside the action space" if not 0 <= a < self.n_actions else "masked out on the perceived map"
+            return self._last(0.0, "infeasible_action", "infeasible_action", f"action {a}: {why}")
+        r, x, y = (int(v) for v in flat_to_rxy(torch.tensor([a]), self.W, self.L)[0])
+        cells = tw.sku(tw.current).cells
+        wp, lp = (cells[1], cells[0]) if r else (cells[0], cells[1])
+        support = int(self._hm[x:x + wp, y:y + lp].max())
+        res = tw.place((r, x, y), support_cells=support)
+        self.info.result = res
+        reward = 0.0
+        if res.slot in resting_inside(tw, tw.tolerance):
+            vol = int(np.prod(cells))
+            self._placed_volume += vol
+            reward = vol / self.bin_volume if self.options.normalize_reward else float(vol)
+        outcome = res.outcome.value
+        if outcome in FATAL:
+            return self._last(reward, outcome, outcome, res.detail)
+        self._k = k + 1
+        if self._k >= self.options.max_boxes:
+            self._mask[:] = False
+            self.info.end = "max_boxes"
+            self._reset_next = True
+            return dm_env.truncation(reward, self._observation(outcome, "max_boxes"))
+        end = self._next_box()
+        if end is not None:
+            return self._last(reward, outcome, *end)
+        return dm_env.transition(reward, self._observation(outcome, "running"))
+
+    def close(self) -> None:
+        if self._cam is not None:
+            self._cam.close()
+            self._cam = None
+
+    # internals ---------------------------------------------------------------------------------
+    def _next_box(self) -> tuple[str, str] | None:
+        """Present, pick and perceive the next box; (end, detail) when the episode cannot go on."""
+        from twin.noise import apply_noise
+        from twin.perception import CameraFailure
+
+        tw = self.twin
+        slot = tw.present_next()
+        self._box = np.array(tw.sku(slot).cells, np.int64)
+        fail = tw.pick()
+        if fail is not None:
+            self.info.result = fail
+            return fail.outcome.value, fail.detail
+        try:
+            self._depth = apply_noise(self._cam.depth(tw.d), self._cam.intrinsics, self.noise, self._noise_rng)
+            self._prior = self._perception(self._depth, prior=self._prior)
+        except CameraFailure as e:
+            return "camera_failed", str(e)
+        self._hm = np.clip(self._prior.heightmap, 0, self.H).astype(np.int64)
+        hm = torch.from_numpy(self._hm)[None]
+        self._mask = feasibility_mask(hm, torch.from_numpy(self._box)[None], self.H, self.rules).reshape(-1).numpy()
+        if not self._mask.any():
+            return "no_feasible", "no placement fits the perceived map"
+        return None
+
+    def _last(self, reward: float, placement: str, end: str, detail: str) -> dm_env.TimeStep:
+        self._mask = np.zeros(self.n_actions, bool)
+        self.info.end, self.info.detail = end, detail
+        self._reset_next = True
+        return dm_env.termination(reward, self._observation(placement, end))
+
+    def _observation(self, placement: str, end: str) -> dict:
+        self.observation = obs = {
+            "heightmap": self._hm.copy(),
+            "box": self._box.copy(),
+            "action_mask": self._mask.copy(),
+            "su": np.array([self._placed_volume / self.bin_volume], np.float32),
+            "placement": np.int32(PLACEMENT_OUTCOMES.index(placement)),
+            "end": np.int32(ENDS.index(end)),
+        }
+        if self.options.include_depth:
+            obs["depth"] = np.asarray(self._depth, np.float32).copy()
+        if self.options.include_true_heightmap:
+            obs["privileged_true_heightmap"] = self.twin.true_heightmap()
+        return obs
+
+
+class GridPolicy:
+    """An agents.policy policy (a callable on an agents.engine.PackingBatch, as eval.real_sim drives it)
+    as a function of this env's observation: obs -> flat action. The batch it sees holds the perceived
+    heightmap, the box and the perceived mask, as in the main job."""
+
+    def __init__(self, policy, env: PlacementEnv):
+        from agents.engine import PackingBatch
+
+        self.policy, self.W, self.L = policy, env.W, env.L
+        self.batch = PackingBatch(env.grid_set, 1, seed=env.seed, rules=env.rules)
+
+    def __call__(self, obs: dict) -> int:
+        b, W, L = self.batch, self.W, self.L
+        b.heightmap[0] = torch.from_numpy(np.asarray(obs["heightmap"], np.int64))
+        b.box[0] = torch.from_numpy(np.asarray(obs["box"], np.int64))
+        b.mask = torch.from_numpy(np.asarray(obs["action_mask"], bool)).reshape(1, 2, W, L)
+        r, x, y = (int(v) for v in self.policy(b)[0])
+        return r * W * L + x * L + y
+
+
+def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options) -> PlacementEnv:
+    """The placement-level twin as a dm_env.Environment; options: the fields of PlacementOptions."""
+    names = {f.name for f in dataclasses.fields(PlacementOptions)}
+    bad = sorted(set(options) - names)
+    if bad:
+        raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
+    return PlacementEnv(box_set, seed, PlacementOptions(**options))
