@@ -132,6 +132,12 @@ class PlacementEnv(dm_env.Environment):
         self._reset_next = True
         self._frame_shape = (self.calibration.intrinsics.height, self.calibration.intrinsics.width)
 
+    def seed_episodes(self, seed: int, first_episode: int | None = None) -> None:
+        """Play the episodes of run seed `seed` from `first_episode` (default: the options') at the next reset."""
+        self.seed = int(seed)
+        self._next_episode = self.options.first_episode if first_episode is None else int(first_episode)
+        self._reset_next = True
+
     # dm_env interface --------------------------------------------------------------------------
     def observation_spec(self):
         W, L, H = self.W, self.L, self.H
@@ -300,3 +306,222 @@ def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options
     if bad:
         raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
     return PlacementEnv(box_set, seed, PlacementOptions(**options))
+
+
+# ------------------------------------------------------------------------------------ joint level
+JOINT_EVENTS = ("none", "placed", "dropped", "toppled", "sequence_done")
+PHYSICS_DT = 0.002  # [s] as twin.task.make_environment
+PHYSICS_PER_CONTROL = 5  # physics steps per 10 ms control step (twin.task.CONTROL_DT)
+
+
+@dataclass(frozen=True)
+class JointOptions:
+    """Options of the joint-level task. time_limit [s] of simulated time per episode (truncation);
+    camera_every: control steps (10 ms each) between depth frames (and heightmaps); noise, calibration:
+    as PlacementOptions; first_episode / episode_stride: which grid episodes the resets play."""
+
+    max_boxes: int = 24
+    time_limit: float = 120.0
+    camera_every: int = 10
+    noise: str | None = "default"
+    calibration: str | None = None
+    normalize_reward: bool = False
+    first_episode: int = 0
+    episode_stride: int = 1
+
+
+def _joint_task_class():
+    """The composer task class (built on first use so that importing this module does not load composer)."""
+    from dm_control.composer.observation import observable
+
+    from twin.camera import CameraRenderer
+    from twin.noise import apply_noise
+    from twin.perception import CameraFailure
+
+    from twin.outcome import Tolerance
+    from twin.suction import Suction
+    from twin.task import PackingTask
+
+    class _JointTask(PackingTask):
+        """PackingTask driven at the servo: action = six joint set-points [rad] and the suction command
+        (> 0.5: vacuum on; a seal forms only where twin.suction's rule allows). The box at the pick
+        station counts once it rests released, upright and inside the bin: reward = its grid volume
+        (cells^3, or / bin volume), and the next box arrives. The episode terminates (discount 0) when a
+        released box lands outside the bin or falls off the station (dropped) or a box in the bin
+        tips over (toppled); it terminates with discount 1 when the sequence is used up."""
+
+        def __init__(self, grid_set, twin_set, sku_of_cells, seed, o: JointOptions, noise, calibration):
+            super().__init__(twin_set, max_boxes=o.max_boxes, camera_observables=True)
+            from twin.heightmap import CellRule
+            from twin.perception import Perception
+
+            self.grid_set, self.sku_of_cells, self.seed, self.o = grid_set, sku_of_cells, int(seed), o
+            self.noise = noise
+            self.tol = Tolerance()
+            self.perception = Perception(calibration, CellRule.from_box_set(grid_set))
+            self.episode = o.first_episode - o.episode_stride
+            self._frame = (None, None)
+            self._renderer = None
+            # what the observables read before the first episode starts (composer evaluates them at compile)
+            self._noise_rng, self.current, self.suction, self.event = np.random.default_rng(0), 0, None, "none"
+
+            def noisy_depth(physics):
+                """The D435i frame [m] with the depth noise, rendered once per physics time."""
+                t = float(physics.data.time)
+                if self._frame[0] != t:
+                    r = self._renderer
+                    if r is None or r.model is not physics.model.ptr:  # the model is rebuilt every episode
+                        if r is not None:
+                            r.close()
+                        r = self._renderer = CameraRenderer(physics.model.ptr, self.handles.camera)
+                    self._frame = (t, apply_noise(r.depth(physics.data.ptr), r.intrinsics, self.noise, self._noise_rng))
+                return self._frame[1]
+
+            def heightmap(physics):
+                try:
+                    return np.clip(self.perception(noisy_depth(physics)).heightmap, 0, grid_set.bin_size[2]).astype(np.int64)
+                except CameraFailure:
+                    return np.full(grid_set.bin_size[:2], -1, np.int64)  # -1: the camera saw too little
+
+            every = o.camera_every * PHYSICS_PER_CONTROL  # composer counts update intervals in physics steps
+            self._task_observables["depth"] = observable.Generic(noisy_depth, update_interval=every)
+            self._task_observables["heightmap"] = observable.Generic(heightmap, update_interval=every)
+            g = lambda f: observable.Generic(f)  # noqa: E731
+            self._task_observables["box_pos"] = g(lambda p: p.data.geom_xpos[self.handles.box_geom[self.current]].copy())
+            self._task_observables["box_xmat"] = g(lambda p: p.data.geom_xmat[self.handles.box_geom[self.current]].copy())
+            self._task_observables["box_half_size"] = g(lambda p: p.model.geom_size[self.handles.box_geom[self.current]].copy())
+            self._task_observables["suction_held"] = g(lambda p: np.float64(self.suction is not None and self.suction.held is not None))
+            self._task_observables["event"] = g(lambda p: np.int32(JOINT_EVENTS.index(self.event)))
+            del self._task_observables["rgb"]
+            for obs in self._task_observables.values():
+                obs.enabled = True
+
+        def initialize_episode_mjcf(self, random_state):
+            self.episode += self.o.episode_stride
+            self._fixed_sequence = episode_sequence(self.grid_set, self.seed, self.o.max_boxes, self.sku_of_cells, self.episode)
+            super().initialize_episode_mjcf(random_state)
+
+        def initialize_episode(self, physics, random_state):
+            super().initialize_episode(physics, random_state)
+            m, d = physics.model.ptr, physics.data.ptr
+            h = self.handles
+            twin_seed, noise_seed = episode_seeds(self.seed, self.episode)
+            self._rng = np.random.default_rng(twin_seed)
+            self._noise_rng = np.random.default_rng(noise_seed)
+            self._frame = (None, None)
+            self.suction = Suction(m, h.cup_body, h.cup_geom, h.tcp, h.box_body, h.box_geom, h.weld)
+            self.placed, self.event, self._reward, self._end = [], "none", 0.0, None
+            self.current = self.present_box(m, d, self._rng)
+            self._station_z = float(d.geom_xpos[h.box_geom[self.current]][2])
+            self._lifted = False
+            self.volume = 0
+
+        def action_spec(self, physics):
+            from dm_env import specs
+
+            lo, hi = physics.bind(self._arm.actuators).ctrlrange.T
+            return specs.BoundedArray((7,), np.float64, np.r_[lo, 0.0], np.r_[hi, 1.0], name="joint_targets_and_suction")
+
+        def before_step(self, physics, action, random_state):
+            a = np.asarray(action, np.float64)
+            physics.bind(self._arm.actuators).ctrl = a[:6]
+            d = physics.data.ptr
+            if a[6] > 0.5 and self.suction.held is None:
+                self.suction.try_grip(d)
+            elif a[6] <= 0.5 and self.suction.held is not None:
+                self.suction.release(d)
+            self._reward, self.event = 0.0, "none"
+
+        def after_substep(self, physics, random_state):
+            if self.suction.held is not None:
+                self.suction.update(physics.data.ptr)
+
+        def after_step(self, physics, random_state):
+            m, d, h = physics.model.ptr, physics.data.ptr, self.handles
+            W, L, H = self.grid_set.bin_size
+            c = self.grid_set.cell_mm / 1000.0
+            o = d.site_xpos[h.bin_origin]
+
+            def state(s):
+                g = h.box_geom[s]
+                R = d.geom_xmat[g].reshape(3, 3)
+                rel = d.geom_xpos[g] - o
+                tilt = float(np.arccos(np.clip(np.max(np.abs(R[2])), -1, 1)))
+                v = float(np.linalg.norm(d.qvel[h.box_dadr[s]:h.box_dadr[s] + 3]))
+                inside = bool(0 <= rel[0] <= W * c and 0 <= rel[1] <= L * c)
+                return rel, tilt, v, inside
+
+            for s in self.placed:
+                _, tilt, v, _ = state(s)
+                if tilt > self.tol.topple and self.suction.held != s:
+                    self.event, self._end = "toppled", 0.0
+                    return
+            s = self.current
+            rel, tilt, v, inside = state(s)
+            if self.suction.held == s:
+                self._lifted = True
+                return
+            z = float(d.geom_xpos[h.box_geom[s]][2])
+            if (self._lifted and not inside and v < self.tol.resting_speed) or z < self._station_z - 0.05 and not inside:
+                self.event, self._end = "dropped", 0.0
+            elif inside and v < self.tol.resting_speed:
+                if tilt > self.tol.topple:
+                    self.event, self._end = "toppled", 0.0
+                elif tilt < self.tol.tilt:
+                    vol = int(np.prod(self.sequence[s].cells))
+                    self.volume += vol
+                    self._reward = vol / (W * L * H) if self.o.normalize_reward else float(vol)
+                    self.event = "placed"
+                    self.placed.append(s)
+                    self._lifted = False
+                    if self.next_index >= min(self.max_boxes, len(self.sequence)):
+                        self.event, self._end = "sequence_done", 1.0
+                    else:
+                        self.current = self.present_box(m, d, self._rng)
+
+        def get_reward(self, physics):
+            return self._reward
+
+        def should_terminate_episode(self, physics):
+            return self._end is not None
+
+        def get_discount(self, physics):
+            return 1.0 if self._end is None else self._end
+
+    return _JointTask
+
+
+def make_joint_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options):
+    """The joint-level twin: a composer Environment (dm_env) over twin.task.PackingTask with a suction
+    command in the action, the depth frame and perceived heightmap observables on, a reward for each
+    box brought to rest inside the bin and termination on a drop or a topple. options: JointOptions'
+    fields. Observations: the arm's joint positions and velocities, ``depth`` float32 [h, w] [m],
+    ``heightmap`` int64 [W, L] (-1 everywhere when the camera fails), the current box's ``box_pos`` [m],
+    ``box_xmat`` (3x3 flat) and ``box_half_size`` [m] (what a camera over the pick station measures),
+    ``suction_held`` and ``event`` (index into JOINT_EVENTS)."""
+    from dm_control import composer
+
+    from twin.noise import NoiseError, load_noise
+    from twin.perception import CalibrationError, load_calibration
+    from twin.task import CONTROL_DT
+
+    names = {f.name for f in dataclasses.fields(JointOptions)}
+    bad = sorted(set(options) - names)
+    if bad:
+        raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
+    o = JointOptions(**options)
+    if o.max_boxes < 1 or o.camera_every < 1 or not o.time_limit > 0:
+        raise TwinEnvError(f"max_boxes and camera_every must be >= 1 and time_limit > 0, got {o.max_boxes}, "
+                           f"{o.camera_every}, {o.time_limit}")
+    try:
+        grid_set = load_box_set(box_set) if isinstance(box_set, str) else box_set
+        noise, cal = load_noise(o.noise), load_calibration(o.calibration)
+    except (ValueError, NoiseError, CalibrationError) as e:
+        raise TwinEnvError(str(e)) from None
+    twin_set, index = twin_catalogue(grid_set)
+    task = _joint_task_class()(grid_set, twin_set, index, seed, o, noise, cal)
+    task.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_DT)
+    if round(CONTROL_DT / PHYSICS_DT) != PHYSICS_PER_CONTROL:
+        raise AssertionError("twin.task.CONTROL_DT changed: update PHYSICS_PER_CONTROL")
+    return composer.Environment(task, time_limit=o.time_limit, random_state=np.random.RandomState(seed),
+                                strip_singleton_obs_buffer_dim=True)

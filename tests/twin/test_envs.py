@@ -101,5 +101,91 @@ class PlacementEnvConformance(test_utils.EnvironmentTestMixin, absltest.TestCase
             yield np.int64(feasible() if kind == "ok" else (-1 if kind == "bad" else 0))
 
 
+# ------------------------------------------------------------------------------------ joint level
+def scripted_pick(env, release_over_bin: bool, drop_height: float = 0.01):
+    """Joint set-points and suction commands that pick the box at the station (mink IK, joint-space
+    interpolation at <= 1 rad/s), lift it and release it either over the bin centre just above the floor
+    or where it was lifted (outside the bin). A generator: it reads the state when it starts."""
+    from twin.motion import HOME_YAW, ArmIK, build_ik_model, tool_down
+
+    task, p = env.task, env.physics
+    h = task.handles
+    W, L, H = task.grid_set.bin_size
+    c = task.grid_set.cell_mm / 1000.0
+    ik = ArmIK(build_ik_model(task.grid_set.bin_size, task.grid_set.cell_mm))
+    q = p.data.qpos[h.qadr].copy()
+    ik.set_q(q)
+    g = h.box_geom[task.current]
+    box, half = p.data.geom_xpos[g].copy(), p.model.geom_size[g].copy()
+    top = box[2] + half[2]
+    rot = tool_down(HOME_YAW)
+    o = p.data.site_xpos[h.bin_origin].copy()
+    high = o[2] + H * c + 2 * half[2] + 0.08
+    centre = o + np.array([W * c / 2, L * c / 2, 0.0])
+    plan = [((box[0], box[1], top + 0.03), 0.0, 0), ((box[0], box[1], top - 0.0005), 0.0, 20), ((box[0], box[1], top - 0.0005), 1.0, 20),
+            ((box[0], box[1], high), 1.0, 0)]
+    if release_over_bin:
+        plan += [((centre[0], centre[1], high), 1.0, 0), ((centre[0], centre[1], o[2] + 2 * half[2] + drop_height), 1.0, 20)]
+    plan += [(None, 0.0, 150)]
+    if release_over_bin:  # clear the camera's view of the bin
+        plan += [((centre[0], centre[1], high), 0.0, 0), ((box[0], box[1], high), 0.0, 15)]
+    for target, suction, hold in plan:
+        if target is not None:
+            res = ik.solve(np.array(target), rot)
+            assert res.converged, target
+            n = max(1, int(np.ceil(np.max(np.abs(res.q - q)) / 0.01)))
+            for u in np.linspace(0, 1, n + 1)[1:]:
+                yield np.r_[q + (res.q - q) * u, suction]
+            q = res.q
+        for _ in range(hold):
+            yield np.r_[q, suction]
+
+
+def test_joint_env_places_a_box_for_its_volume():
+    from twin.envs import JOINT_EVENTS, make_joint_env
+
+    env = make_joint_env("env2r", seed=2, max_boxes=2, noise="none")
+    ts = env.reset()
+    first = env.task.sequence[env.task.current].cells
+    held, events, rewards = [], [], []
+    for a in scripted_pick(env, release_over_bin=True):
+        ts = env.step(a)
+        held.append(float(ts.observation["suction_held"]))
+        events.append(JOINT_EVENTS[int(ts.observation["event"])])
+        rewards.append(ts.reward)
+        assert not ts.last()
+    assert max(held) == 1.0 and held[-1] == 0.0  # the cup sealed, carried and let go
+    assert [e for e in events if e != "none"] == ["placed"]
+    assert sum(rewards) == rewards[events.index("placed")] == float(np.prod(first))
+    assert env.task.current == 1 and env.task.placed == [0]  # the next box waits at the station
+    hm = ts.observation["heightmap"]
+    assert hm.max() == first[2]  # the camera sees the box on the floor, at its height
+    env.close()
+
+
+class JointEnvConformance(test_utils.EnvironmentTestMixin, absltest.TestCase):
+    """dm_env's contract on the joint-level task, through a seal, a lift and a drop outside the bin."""
+
+    def make_object_under_test(self):
+        from twin.envs import make_joint_env
+
+        return make_joint_env("env2r", seed=3, max_boxes=2, noise="none", camera_every=50)
+
+    def make_action_sequence(self):
+        yield from scripted_pick(self.environment, release_over_bin=False)
+
+    def test_a_box_let_go_outside_the_bin_ends_the_episode(self):
+        from twin.envs import JOINT_EVENTS
+
+        env = self.environment
+        env.reset()
+        for a in scripted_pick(env, release_over_bin=False):
+            ts = env.step(a)
+            if ts.last():
+                break
+        assert ts.last() and ts.discount == 0.0 and ts.reward == 0.0
+        assert JOINT_EVENTS[int(ts.observation["event"])] == "dropped"
+
+
 if __name__ == "__main__":
     absltest.main()
