@@ -4,6 +4,7 @@
     python -m eval.report --check        # exit 1 if the page is not what the JSON gives (CI-friendly)
 
 Sources (each written by the command named in the page): docs/results/bench_train.json (eval.bench_train),
+bench_twin_env.json (eval.bench_twin_env),
 ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>[-<rotation>].json (eval.learners),
 cap_<env>-<rules>.json (eval.cap --json); published_<rules>.json holds a peer's published numbers (with their source),
 set beside ours on the same rule set.
@@ -95,6 +96,19 @@ def render(results: Path = RESULTS) -> str:
                 f"| 1 | {doc['wall_s']['1']} | 1.00 | |",
                 f"| {w} | {doc['wall_s'][str(w)]} | {doc['speedup']:.2f} | "
                 f"{'the same as with 1 worker' if doc['same_numbers'] else 'DIFFERENT from 1 worker'} |", ""]
+    f = results / "bench_twin_env.json"
+    if f.is_file():
+        doc = _load(f)
+        rows = "\n".join(f"| {c['workers']} | {c['steps']} | {c['wall_s']} | {c['placements_per_s']:.3f} | {c['start_s']} |"
+                         for c in doc["parallel"])
+        out += ["## The placement-level twin env", "", f"`{doc['command']}`", "",
+                f"The heuristic on {doc['episodes']} env2r episodes (seed {doc['seed']}, {doc['boxes']} boxes; 1-min load "
+                f"average before: {doc['load_before']}): the main job's loop takes {doc['main_job_s_per_box']:.3f} s per box, "
+                f"`twin.envs.PlacementEnv` {doc['env_s_per_box']:.3f} s ({doc['env_over_main_job']:.2f} x), with "
+                f"{'the same' if doc['same_decisions_and_rewards'] else 'DIFFERENT'} decisions and rewards.", "",
+                "`twin.torchrl_env.TwinPlacementEnv` in TorchRL's `ParallelEnv` (lowest feasible action each step):", "",
+                "| workers | placements | wall s | placements / s | start s |", "|---:|---:|---:|---:|---:|", rows, "",
+                f"Speed-up: {doc['parallel_speedup']:.2f} x.", ""]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
