@@ -78,10 +78,17 @@ def get_ruleset(name: str, rotation: bool | None = None) -> RuleSet:
 
 def make_policy(name: str, box_set: BoxSet, seed: int = 0, reading: HeuristicReading = HeuristicReading(),
                 checkpoint: str | None = None, device: str = "cpu", rules: str = "literal", mask_mode: str = "env",
-                feas_threshold: float = 0.5) -> Policy:
-    """Build policy ``name`` (one of POLICIES). ``seed`` seeds the policy's own randomness."""
+                feas_threshold: float = 0.5, grid_rules: GridRules | None = None) -> Policy:
+    """Build policy ``name`` (one of POLICIES, or ``module.path:factory``: agents.plugin). ``seed`` seeds the
+    policy's own randomness; ``grid_rules``: the run's rules, handed to a plug-in's factory."""
+    from agents.plugin import is_plugin, load_plugin
+
+    if is_plugin(name):
+        if checkpoint is not None or mask_mode != "env":
+            raise ValueError(f"--checkpoint and --mask apply to learned policies ({', '.join(LEARNED_POLICIES)}), not {name!r}")
+        return load_plugin(name, box_set, grid_rules if grid_rules is not None else GridRules(), device)
     if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(POLICIES)}")
+        raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(POLICIES)}, or module.path:factory")
     if name in LEARNED_POLICIES:
         from agents import learned  # torch nets; imported only when asked for
 

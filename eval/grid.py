@@ -25,7 +25,8 @@ from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m eval.grid", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", "--boxes", dest="env", default="env1", help="env1, env2, env2r or a box-set JSON path")
-    p.add_argument("--policy", default="heuristic", help=f"one of {', '.join(POLICIES)}")
+    p.add_argument("--policy", default="heuristic",
+                   help=f"one of {', '.join(POLICIES)}, or module.path:factory (your packer: agents.plugin)")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)} (see docs/grid.md)")
@@ -73,7 +74,7 @@ def run(args) -> dict:
             raise ValueError(f"--noise-mode must be one of {', '.join(NOISE_MODES)}, got {args.noise_mode!r}")
         reading = dataclasses.replace(reading, noise_mode=args.noise_mode)
     policy = make_policy(args.policy, box_set, seed=args.seed, reading=reading, checkpoint=args.checkpoint, device=args.device,
-                         rules=args.rules, mask_mode=args.mask, feas_threshold=args.feas_threshold)
+                         rules=args.rules, mask_mode=args.mask, feas_threshold=args.feas_threshold, grid_rules=rules)
     if args.lookahead:
         from agents.lookahead import CriticLookahead
         from agents.policy import LEARNED_POLICIES

@@ -40,6 +40,7 @@ import torch
 
 from agents.boxes import BoxSet, BoxSetError, load_box_set
 from agents.cli import Parser, device, on_off, output_dir, output_path, seed
+from agents.plugin import PluginError, is_plugin
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS, get_ruleset, make_policy
 from agents.atomic import atomic_json  # noqa: F401  (eval.real_sweep imports it from here)
 from agents.stats import mean_sem
@@ -104,6 +105,10 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
                 agent = CriticLookahead(agent, setup.grid_set, setup.lookahead, setup.ruleset.rules)
                 info["lookahead"] = setup.lookahead
             cache[name] = (agent, info)
+        return cache[name][0]
+    if is_plugin(name):  # imported and probed once per process
+        if name not in cache:
+            cache[name] = (make_policy(name, setup.grid_set, device=device, grid_rules=setup.ruleset.rules), {"plugin": name})
         return cache[name][0]
     # rule policies keep their own seeded randomness per episode (noisy-heuristic)
     return make_policy(name, setup.grid_set, seed=setup.seed * 100_003 + episode, reading=setup.ruleset.reading)
@@ -627,7 +632,7 @@ def _rrd_path(value: str):
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m eval.real_sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--boxes", default="env2r", help="env2r (physical catalogue), env2 (a catalogue is derived) or a box-set JSON path")
-    p.add_argument("--policy", nargs="+", default=None, help=f"one or more of {', '.join(POLICIES)} (default: h2rl heuristic)")
+    p.add_argument("--policy", nargs="+", default=None, help=f"one or more of {', '.join(POLICIES)}, or module.path:factory (agents.plugin) (default: h2rl heuristic)")
     p.add_argument("--episodes", type=int, default=None, help=f"episodes per policy (default: {DEFAULT_EPISODES}; --sweep: 2 per point)")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--rules", default="literal", help=f"grid rule set: {', '.join(RULESETS)} (default: %(default)s)")
@@ -741,9 +746,9 @@ def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
     default list is reported in doc['policies'] and skipped; one asked for explicitly is an error."""
     explicit = args.policy is not None
     names = list(args.policy) if explicit else list(DEFAULT_POLICIES)
-    bad = [n for n in names if n not in POLICIES]
+    bad = [n for n in names if n not in POLICIES and not is_plugin(n)]
     if bad:
-        raise RealSimError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)}")
+        raise RealSimError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)}, or module.path:factory")
     if len(set(names)) != len(names):
         raise RealSimError(f"--policy lists a policy twice: {' '.join(names)}")
     if setup.lookahead and any(n not in LEARNED_POLICIES for n in names):
@@ -762,6 +767,8 @@ def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
     for n in names:
         try:
             build_policy(n, setup, 0, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
+        except PluginError as e:
+            raise RealSimError(str(e)) from None
         except CheckpointError as e:
             if explicit:
                 raise RealSimError(f"--policy {n}: {e}") from None
