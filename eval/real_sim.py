@@ -173,6 +173,57 @@ def _quat(xmat):
     return rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])
 
 
+def _links(rr, pts):
+    """The arm's links as solid capsules between consecutive joint centres [m]."""
+    pts = np.asarray(pts, float)
+    seg = pts[1:] - pts[:-1]
+    lengths = np.linalg.norm(seg, axis=1)
+    quats = []
+    for v, n in zip(seg, lengths):
+        z = v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+        axis = np.cross([0.0, 0.0, 1.0], z)  # rotate +z (the capsule's axis) onto the link
+        s, c = np.linalg.norm(axis), float(z[2])
+        if s < 1e-9:
+            quats.append([0.0, 0.0, 0.0, 1.0] if c > 0 else [1.0, 0.0, 0.0, 0.0])
+        else:
+            half = np.arctan2(s, c) / 2
+            quats.append([*(axis / s * np.sin(half)), np.cos(half)])
+    return rr.Capsules3D(lengths=lengths, radii=np.full(len(lengths), 0.03), translations=pts[:-1],
+                         quaternions=[rr.Quaternion(xyzw=q) for q in quats], colors=[[90, 140, 210]], fill_mode="solid")
+
+
+def _colour_map(values, lo: float, hi: float, cmap: str, px: int = 8) -> np.ndarray:
+    """uint8 RGB image [W*px, L*px, 3] of a [W, L] map (row = x index, column = y index), lo..hi colour-mapped."""
+    from matplotlib import colormaps
+
+    u = np.clip((np.asarray(values, float) - lo) / max(hi - lo, 1e-9), 0, 1)
+    rgb = (colormaps[cmap](u)[..., :3] * 255).astype(np.uint8)
+    return np.repeat(np.repeat(rgb, px, 0), px, 1)
+
+
+def blueprint(policies: list[str]):
+    """The viewer layout: per policy, a large 3D view of the cell beside the camera frames, the perceived / true /
+    difference heightmaps, SU executed vs planned, the placement errors, and the decisions and episode ends."""
+    import rerun.blueprint as rrb
+
+    tabs = []
+    for p in policies:
+        tabs.append(rrb.Horizontal(
+            rrb.Spatial3DView(name=f"{p}: cell", origin="/", contents=["/world/**", f"/{p}/world/**"]),
+            rrb.Vertical(
+                rrb.Horizontal(rrb.Spatial2DView(name="depth", origin=f"/{p}/camera/depth"),
+                               rrb.Spatial2DView(name="rgb", origin=f"/{p}/camera/rgb")),
+                rrb.Horizontal(rrb.Spatial2DView(name="perceived", origin=f"/{p}/heightmap/perceived"),
+                               rrb.Spatial2DView(name="true", origin=f"/{p}/heightmap/true"),
+                               rrb.Spatial2DView(name="perceived - true (+-3 levels)", origin=f"/{p}/heightmap/difference")),
+                rrb.TimeSeriesView(name="SU executed vs planned", origin=f"/{p}/su"),
+                rrb.TimeSeriesView(name="placement errors", origin=f"/{p}/error"),
+                rrb.TextLogView(name="decisions and episode ends", origin=f"/{p}", contents=[f"/{p}/action", f"/{p}/episode"]),
+                row_shares=[2, 2, 1, 1, 2]),
+            column_shares=[3, 2], name=p))
+    return rrb.Blueprint(rrb.Tabs(*tabs) if len(tabs) > 1 else tabs[0], collapse_panels=True)
+
+
 class Recorder:
     """rerun recording of the episodes (one stream, one file); entity paths under `<policy>/`.
 
@@ -235,8 +286,15 @@ class Recorder:
             box = (tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]))
         self._emit("motion", policy=policy, t=float(tw.d.time), pts=np.array([tw.d.xpos[b] for b in chain]), held=box)
 
-    def end_episode(self, policy: str, sim_time: float):
-        self._emit("end_episode", policy=policy, sim_time=sim_time)
+    def end_episode(self, policy: str, sim_time: float, episode: int = -1, end: str = "", detail: str = "",
+                    exec_su: float = float("nan"), planned_su: float = float("nan")):
+        self._emit("end_episode", policy=policy, sim_time=sim_time, episode=episode, end=end, detail=detail,
+                   exec_su=exec_su, planned_su=planned_su)
+
+    def layout(self, policies: list[str]) -> None:
+        """Send the viewer layout (rerun.blueprint): one tab per policy."""
+        if self.on:
+            self.rec.send_blueprint(blueprint(policies))
 
     def step(self, policy: str, episode: int, tw, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku,
              plan_centre, plan_half, rec: StepRecord, su: float, planned: float):
@@ -257,8 +315,8 @@ class Recorder:
     def _log_motion(self, policy, t, pts, held):
         rr, R = self.rr, self.rec
         R.set_time("sim_time", duration=self._sim_offset[policy] + t)
-        R.log(f"{policy}/world/robot/links", rr.LineStrips3D([pts], colors=[[40, 90, 200]], radii=0.01))
-        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.02))
+        R.log(f"{policy}/world/robot/links", _links(rr, pts))
+        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.035, colors=[[60, 60, 70]]))
         if held is not None:
             pos, size, quat = held
             R.log(f"{policy}/world/held", rr.Boxes3D(centers=[pos], half_sizes=[size], quaternions=[quat],
@@ -266,8 +324,14 @@ class Recorder:
         else:
             R.log(f"{policy}/world/held", rr.Clear(recursive=False))
 
-    def _log_end_episode(self, policy, sim_time):
+    def _log_end_episode(self, policy, sim_time, episode=-1, end="", detail="", exec_su=float("nan"),
+                         planned_su=float("nan")):
         self._sim_offset[policy] += sim_time
+        if end:
+            level = "INFO" if end == "max_boxes" or end == "no_feasible" and "true map: 0 " in detail else "WARN"
+            self.rec.log(f"{policy}/episode", self.rr.TextLog(
+                f"episode {episode} ended: {end}{' (' + detail + ')' if detail else ''}; executed SU {100 * exec_su:.2f} %, "
+                f"planned {100 * planned_su:.2f} %", level=level))
 
     def _log_step(self, policy, episode, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku, plan_centre,
                   plan_half, rec, su, planned, boxes):
@@ -281,16 +345,18 @@ class Recorder:
             R.log(f"{p}/camera/rgb", rr.Image(rgb).compress(jpeg_quality=85))
         # 16-bit millimetres, as the D435i streams it (0 = hole)
         R.log(f"{p}/camera/depth", rr.DepthImage(np.round(depth * 1000.0).astype(np.uint16), meter=1000.0))
-        R.log(f"{p}/heightmap/perceived", rr.Tensor(np.asarray(perceived, np.int64)))
-        R.log(f"{p}/heightmap/true", rr.Tensor(np.asarray(true_hm, np.int64)))
+        top = max(int(np.max(true_hm)), int(np.max(perceived)), 1)
+        R.log(f"{p}/heightmap/perceived", rr.Image(_colour_map(perceived, 0, top, "viridis")))
+        R.log(f"{p}/heightmap/true", rr.Image(_colour_map(true_hm, 0, top, "viridis")))
+        R.log(f"{p}/heightmap/difference", rr.Image(_colour_map(np.asarray(perceived, float) - true_hm, -3, 3, "RdBu_r")))
         if boxes:
             centres, halves, quats, labels = (list(v) for v in zip(*boxes))
             R.log(f"{p}/world/boxes", rr.Boxes3D(centers=centres, half_sizes=halves, quaternions=quats, labels=labels,
                                                  fill_mode="solid"))
         else:
             R.log(f"{p}/world/boxes", rr.Clear(recursive=False))
-        R.log(f"{p}/world/robot/links", rr.LineStrips3D([chain], colors=[[40, 90, 200]], radii=0.01))
-        R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.02))
+        R.log(f"{p}/world/robot/links", _links(rr, chain))
+        R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.035, colors=[[60, 60, 70]]))
         if len(tcp_path) > 1:
             R.log(f"{p}/world/tcp_path", rr.LineStrips3D([tcp_path], colors=[[230, 120, 20]], radii=0.002))
         if plan_centre is not None:
@@ -501,9 +567,9 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
         cam.close()
         if rgb_cam is not None:
             rgb_cam.close()
-    if recorder.on:
-        recorder.end_episode(policy_name, float(tw.d.time))
     su_c, su_mm, n_rest = executed_su(tw)
+    if recorder.on:
+        recorder.end_episode(policy_name, float(tw.d.time), episode, end, end_detail, su_c, float(plan.su[0]))
     # the paper reading's SU: placed volume / (W * L * stack height), from the true map and the replayed grid map
     top_true = max(int(tw.true_heightmap().max()), 1)
     top_plan = max(int(plan.heightmap.max()), 1)
@@ -819,6 +885,7 @@ def run(args) -> dict:
     workers = min(args.workers, len(todo)) if todo else 1
     doc["workers"] = workers
     recorder = Recorder(rrd, args.spawn)
+    recorder.layout(runnable)
 
     def in_process(job):
         n, e = job

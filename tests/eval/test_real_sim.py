@@ -68,10 +68,17 @@ def test_rrd_holds_expected_entities(short_run):
     paths = set(reader.store(store=reader.recordings()[0]).schema().entity_paths())
     want = {"/world/bin"}
     for p in ("heuristic", "ppo"):
-        want |= {f"/{p}/{e}" for e in ("camera/rgb", "camera/depth", "heightmap/perceived", "heightmap/true", "world/boxes",
-                                       "world/robot/links", "world/held", "world/tcp_path", "world/plan", "action", "su/executed",
-                                       "su/planned", "error/pos_mm")}
+        want |= {f"/{p}/{e}" for e in ("camera/rgb", "camera/depth", "heightmap/perceived", "heightmap/true",
+                                       "heightmap/difference", "world/boxes", "world/robot/links", "world/held",
+                                       "world/tcp_path", "world/plan", "action", "episode", "su/executed", "su/planned",
+                                       "error/pos_mm")}
     assert want <= paths, want - paths
+    # the layout travels with the recording: one blueprint, a tab per policy
+    bps = reader.blueprints()
+    assert len(bps) == 1
+    bp_paths = {str(e) for e in reader.store(store=bps[0]).schema().entity_paths()}
+    views = [e for e in bp_paths if e.startswith("/view/") and e.count("/") == 2]
+    assert len(views) == 2 * 9  # per policy: 3D cell, depth, rgb, 3 heightmaps, 2 time series, the text log
 
 
 def test_json_matches_printed_table(short_run):
