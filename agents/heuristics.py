@@ -152,3 +152,27 @@ def heightmap_min(heightmaps, boxes, bin_height, support=0.9, mask=None):
     # primary: added volume; secondary: z (ranges below W*L*H*... scale keeps it exact in float64)
     score = added.double() * (bin_height + 1) + stats.z.double()
     return _lexi_argmin(score, mask)
+
+
+def rule_policy(name: str, seed: int = 0, reading=None):
+    """Batch policy ``policy(batch: agents.engine.PackingBatch) -> actions [B, 3]`` of rule ``name`` (heuristic,
+    noisy-heuristic, dblf, hm-min) under ``reading`` (agents.rulesets.HeuristicReading); ``seed`` seeds the noise."""
+    from agents.rulesets import HeuristicReading
+
+    reading = reading if reading is not None else HeuristicReading()
+    if name not in ("heuristic", "noisy-heuristic", "dblf", "hm-min"):
+        raise ValueError(f"unknown rule {name!r}: choose one of heuristic, noisy-heuristic, dblf, hm-min")
+    gen = torch.Generator(device="cpu").manual_seed(int(seed) + 7919)
+
+    def run(b) -> torch.Tensor:
+        s = b.rules
+        if name == "heuristic":
+            return heuristic(b.heightmap, b.box, b.H, s, mask=b.mask, scan=reading.scan)[0]
+        if name == "noisy-heuristic":
+            return noisy_heuristic(b.heightmap, b.box, b.H, gen, s, mask=b.mask, max_shift=reading.max_shift,
+                                   shift_min=reading.shift_min, noise_mode=reading.noise_mode, scan=reading.scan)[0]
+        if name == "dblf":
+            return dblf(b.heightmap, b.box, b.H, s, mask=b.mask)[0]
+        return heightmap_min(b.heightmap, b.box, b.H, s, mask=b.mask)[0]
+
+    return run

@@ -165,10 +165,10 @@ def make_critic(name: str, box_set, checkpoint=None, device: str = "cpu", rules:
 
 # ---------------------------------------------------------------- greedy evaluation on the engine
 def evaluate_su(agent, box_set, episodes: int, seed: int, rules=None) -> list[float]:
-    """SU of episodes 0..episodes-1 under `seed` (agents.policy.evaluate, same boxes as every other policy)."""
+    """SU of episodes 0..episodes-1 under `seed` (agents.evaluate.evaluate, same boxes as every other policy)."""
     from agents.boxes import load_box_set
     from agents.grid import GridRules
-    from agents.policy import evaluate
+    from agents.evaluate import evaluate
 
     bs = load_box_set(box_set) if isinstance(box_set, str) else box_set
     return evaluate(agent, bs, episodes, seed=seed, rules=rules or GridRules()).su
@@ -223,7 +223,7 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
     card["grid_feasibility"], card["rotation"] = rules.feasibility, "on" if rules.rotation else "off"
     if agent.actor is not None:
         from agents.boxes import load_box_set
-        from agents.policy import evaluate
+        from agents.evaluate import evaluate
         from agents.stats import mean_sem
 
         t0 = time.perf_counter()
@@ -240,9 +240,9 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
     else:  # teacher: its V(s0) against the noisy heuristic's SU on the same episodes
         from agents.boxes import load_box_set
         from agents.engine import PackingBatch
-        from agents.policy import evaluate, make_policy
-
-        from agents.policy import HeuristicReading
+        from agents.evaluate import evaluate
+        from agents.heuristics import rule_policy
+        from agents.rulesets import HeuristicReading
 
         bs = load_box_set(ck["env"])
         b = PackingBatch(bs, episodes, seed=seed, rules=rules)
@@ -250,7 +250,7 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         v0 = agent.value(b.heightmap, b.box)
         reading = HeuristicReading(max_shift=targs.get("max_shift", 3), shift_min=targs.get("shift_min", 0),
                                    noise_mode=targs.get("noise_mode", "literal"))
-        su = evaluate(make_policy("noisy-heuristic", bs, seed=seed, reading=reading), bs, episodes, seed=seed, rules=rules).su
+        su = evaluate(rule_policy("noisy-heuristic", seed=seed, reading=reading), bs, episodes, seed=seed, rules=rules).su
         card.update({"value_s0_mean": v0.mean().item(), "noisy_heuristic_su_mean": sum(su) / len(su),
                      "episodes": episodes, "eval_seed": seed})
     out = Path(out)

@@ -109,7 +109,7 @@ def parse_args(argv=None) -> Args:
     ns = p.parse_args(argv)
     args = Args(**vars(ns))
     given = {a.split("=")[0] for a in (sys.argv[1:] if argv is None else argv) if a.startswith("--")}
-    from agents.policy import RULESETS
+    from agents.rulesets import RULESETS
 
     if args.rules in RULESETS:  # a named rule set fixes the grid and the noise
         rs = RULESETS[args.rules]

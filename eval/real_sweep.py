@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from eval.parallel import ordered_map
-from eval.real_sim import (LEARNED_POLICIES, RealSimError, atomic_json, episode_job, git_commit, grid_reference,
-                           make_setup, resolve_policies, summarise)
+from agents.atomic import atomic_json
+from agents.policy import LEARNED_POLICIES
+from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, resolve_policies,
+                           summarise)
 
 KINDS = ("noise", "calibration")
 NOISE_POINTS = ("none", "default", "high")

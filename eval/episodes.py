@@ -1,0 +1,801 @@
+"""The twin episode: set-up, policies, one episode in the twin (sense, decide, execute, record), the
+recording, the per-episode results and their summary. ``python -m eval.real_sim`` (the main job) and
+``eval.real_sweep`` are command lines over it; see eval/real_sim.py for what an episode measures.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
+
+import json
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.boxes import BoxSet, BoxSetError, load_box_set
+from agents.plugin import PluginError, is_plugin
+from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
+from agents.stats import mean_sem
+from twin.episode import FATAL, episode_seeds, executed_su, twin_catalogue
+from twin.episode import episode_sequence as twin_episode_sequence
+
+DEFAULT_POLICIES = ("h2rl", "heuristic")
+DEFAULT_EPISODES = 10
+DEFAULT_RRD = "runs/real_sim.rrd"
+DEFAULT_MAX_BOXES = 30  # slot pool of the twin; env2r episodes place ~5-15 boxes on the grid
+# the paper's Env-2-r row (real robot, SU %)
+PAPER_ENV2R = {"heuristic": 58.93, "noisy-heuristic": 47.58, "ppo": 27.75, "h2rl": 59.10}
+
+
+class RealSimError(ValueError):
+    """A bad argument or input; the message names the problem and the fix."""
+
+
+# ---------------------------------------------------------------------------- set-up
+@dataclass(frozen=True)
+class Setup:
+    """Everything an episode needs that does not change between episodes."""
+
+    grid_set: BoxSet            # what the grid and the policies see
+    twin_set: BoxSet            # the physical catalogue the twin builds (== grid_set for catalogue sets)
+    sku_of_cells: dict | None   # cells -> SKU index in twin_set, for side-distribution sets; None for catalogues
+    ruleset: object             # agents.policy.RuleSet
+    seed: int
+    noise: object               # twin.noise.NoiseSpec | None
+    noise_name: str
+    calibration: object         # twin.perception.Calibration
+    max_boxes: int
+    buffer: int = 0
+    lookahead: int = 0          # learned policies: agents.lookahead.CriticLookahead over this many candidates; 0 = off
+    opening: bool = False       # twin.perception.Perception(opening=...): 2x2 opening of the perceived levels
+
+
+def episode_sequence(setup: Setup, episode: int) -> list[int]:
+    """Twin SKU indices of boxes 0..max_boxes-1 of `episode` (agents.stream, as the grid draws them)."""
+    return twin_episode_sequence(setup.grid_set, setup.seed, setup.max_boxes, setup.sku_of_cells, episode)
+
+
+def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, device: str, cache: dict):
+    """Policy callable(batch) for one episode; learned agents are loaded once (cache) and are greedy."""
+    if name in LEARNED_POLICIES:
+        if name not in cache:
+            from agents import learned
+
+            env = learned.agent_env(setup.grid_set)  # env2r packs Env-2 sizes in Env-2's bin
+            rules_tag = "default" if setup.ruleset.name == "literal" else setup.ruleset.name
+            if checkpoint is None and learned.resolve_shipped(env, name, rules_tag)[1]:
+                rules_tag = "default"  # no agent trained under this rule set: the literal-rules agent acts
+                print(f"note: no shipped {name} agent for rules {setup.ruleset.name!r}; the literal-rules agent acts "
+                      f"(its mask is the {setup.ruleset.name!r} rules')", file=sys.stderr)
+            agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag)
+            path = checkpoint or str(learned.shipped_path(env, name, rules_tag))
+            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env,
+                    "borrowed": rules_tag != ("default" if setup.ruleset.name == "literal" else setup.ruleset.name)}
+            if setup.lookahead:
+                from agents.lookahead import CriticLookahead
+
+                agent = CriticLookahead(agent, setup.grid_set, setup.lookahead, setup.ruleset.rules)
+                info["lookahead"] = setup.lookahead
+            cache[name] = (agent, info)
+        return cache[name][0]
+    if is_plugin(name):  # imported and probed once per process
+        if name not in cache:
+            cache[name] = (make_policy(name, setup.grid_set, device=device, grid_rules=setup.ruleset.rules), {"plugin": name})
+        return cache[name][0]
+    # rule policies keep their own seeded randomness per episode (noisy-heuristic)
+    return make_policy(name, setup.grid_set, seed=setup.seed * 100_003 + episode, reading=setup.ruleset.reading)
+
+
+# ---------------------------------------------------------------------------- results
+@dataclass
+class StepRecord:
+    """One box. action (r, x, y); outcome (twin.outcome.Outcome value); errors vs plan [mm, deg];
+    hm_exact / hm_within1: share of cells perceived exactly / within one level (before this box);
+    grid_ok: the true grid accepts the action; wall_s: the whole step [s] (render, perception,
+    policy, pick-and-place, recording); motion_wall_s: twin.task's wall_time [s], pick start to retreat (it includes
+    the sensing, the decision and the in-motion logging, which happen between pick and place)."""
+
+    k: int
+    sku: str
+    action: tuple[int, int, int] | None
+    outcome: str
+    pos_err_mm: float = float("nan")
+    yaw_err_deg: float = float("nan")
+    tilt_deg: float = float("nan")
+    z_err_mm: float = float("nan")
+    hm_exact: float = float("nan")
+    hm_within1: float = float("nan")
+    grid_ok: bool | None = None
+    wall_s: float = 0.0
+    motion_wall_s: float = 0.0
+    detail: str = ""
+
+
+@dataclass
+class EpisodeResult:
+    """One episode of one policy. SU values are fractions; end: why it ended (see module doc)."""
+
+    policy: str
+    episode: int
+    end: str
+    exec_su: float
+    exec_su_mm3: float
+    planned_su: float
+    boxes_resting: int
+    placements: int
+    exec_compactness: float = float("nan")
+    planned_compactness: float = float("nan")
+    steps: list[StepRecord] = field(default_factory=list)
+    wall_s: float = 0.0
+    end_detail: str = ""  # no_feasible: whether the true map still had room, and how the perceived map differed
+
+    @property
+    def gap(self) -> float:
+        return self.planned_su - self.exec_su
+
+
+# ---------------------------------------------------------------------------- recording
+def _quat(xmat):
+    """rerun quaternion of a MuJoCo 3x3 rotation (flat, 9)."""
+    import mujoco
+    import rerun as rr
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.asarray(xmat, np.float64).reshape(9))
+    return rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])
+
+
+def _links(rr, pts):
+    """The arm's links as solid capsules between consecutive joint centres [m]."""
+    pts = np.asarray(pts, float)
+    seg = pts[1:] - pts[:-1]
+    lengths = np.linalg.norm(seg, axis=1)
+    quats = []
+    for v, n in zip(seg, lengths):
+        z = v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+        axis = np.cross([0.0, 0.0, 1.0], z)  # rotate +z (the capsule's axis) onto the link
+        s, c = np.linalg.norm(axis), float(z[2])
+        if s < 1e-9:
+            quats.append([0.0, 0.0, 0.0, 1.0] if c > 0 else [1.0, 0.0, 0.0, 0.0])
+        else:
+            half = np.arctan2(s, c) / 2
+            quats.append([*(axis / s * np.sin(half)), np.cos(half)])
+    return rr.Capsules3D(lengths=lengths, radii=np.full(len(lengths), 0.03), translations=pts[:-1],
+                         quaternions=[rr.Quaternion(xyzw=q) for q in quats], colors=[[90, 140, 210]], fill_mode="solid")
+
+
+def _colour_map(values, lo: float, hi: float, cmap: str, px: int = 8) -> np.ndarray:
+    """uint8 RGB image [W*px, L*px, 3] of a [W, L] map (row = x index, column = y index), lo..hi colour-mapped."""
+    from matplotlib import colormaps
+
+    u = np.clip((np.asarray(values, float) - lo) / max(hi - lo, 1e-9), 0, 1)
+    rgb = (colormaps[cmap](u)[..., :3] * 255).astype(np.uint8)
+    return np.repeat(np.repeat(rgb, px, 0), px, 1)
+
+
+def blueprint(policies: list[str]):
+    """The viewer layout: per policy, a large 3D view of the cell beside the camera frames, the perceived / true /
+    difference heightmaps, SU executed vs planned, the placement errors, and the decisions and episode ends."""
+    import rerun.blueprint as rrb
+
+    tabs = []
+    for p in policies:
+        tabs.append(rrb.Horizontal(
+            rrb.Spatial3DView(name=f"{p}: cell", origin="/", contents=["/world/**", f"/{p}/world/**"]),
+            rrb.Vertical(
+                rrb.Horizontal(rrb.Spatial2DView(name="depth", origin=f"/{p}/camera/depth"),
+                               rrb.Spatial2DView(name="rgb", origin=f"/{p}/camera/rgb")),
+                rrb.Horizontal(rrb.Spatial2DView(name="perceived", origin=f"/{p}/heightmap/perceived"),
+                               rrb.Spatial2DView(name="true", origin=f"/{p}/heightmap/true"),
+                               rrb.Spatial2DView(name="perceived - true (+-3 levels)", origin=f"/{p}/heightmap/difference")),
+                rrb.TimeSeriesView(name="SU executed vs planned", origin=f"/{p}/su"),
+                rrb.TimeSeriesView(name="placement errors", origin=f"/{p}/error"),
+                rrb.TextLogView(name="decisions and episode ends", origin=f"/{p}", contents=[f"/{p}/action", f"/{p}/episode"]),
+                row_shares=[2, 2, 1, 1, 2]),
+            column_shares=[3, 2], name=p))
+    return rrb.Blueprint(rrb.Tabs(*tabs) if len(tabs) > 1 else tabs[0], collapse_panels=True)
+
+
+class Recorder:
+    """rerun recording of the episodes (one stream, one file); entity paths under `<policy>/`.
+
+    Each public method reads what it logs from the twin into plain arrays and hands them to ``_emit``; a
+    ``Tape`` keeps those calls instead, so an episode run in a worker process is logged by the parent, in
+    episode order, exactly as if it had run here."""
+
+    def __init__(self, path: str | None, spawn: bool = False):
+        self.rec = None
+        self.path = path
+        self._step = Counter()
+        self._sim_offset = Counter()  # [s] simulated time of a policy's earlier episodes
+        if not path and not spawn:
+            return
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rr.RecordingStream("boxtwin_real_sim")
+        sinks = []
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(path))
+        if spawn:
+            try:
+                self.rec.spawn(connect=False)  # start the viewer; it is fed by the gRPC sink below
+                sinks.append(rr.GrpcSink())
+            except Exception as e:  # no viewer binary or no display: keep the file
+                print(f"note: --spawn could not open the viewer ({type(e).__name__}); open the file with `rerun {path}`", file=sys.stderr)
+        if sinks:
+            self.rec.set_sinks(*sinks)
+        else:
+            self.rec = None
+
+    @property
+    def on(self) -> bool:
+        return self.rec is not None
+
+    def _emit(self, kind: str, **data):
+        getattr(self, f"_log_{kind}")(**data)
+
+    def replay(self, tape: "Tape"):
+        """Log the calls a Tape kept, in their order."""
+        for kind, data in tape.calls:
+            self._emit(kind, **data)
+
+    # -- what is read from the twin
+    def bin(self, tw):
+        if not self.on:
+            return
+        W, L, H = tw.box_set.bin_size
+        c = tw.c
+        centre = tw.bin_origin + np.array([W * c / 2, L * c / 2, H * c / 2])
+        self._emit("bin", centre=centre, half=[W * c / 2, L * c / 2, H * c / 2])
+
+    def motion(self, policy: str, tw, chain: list[int]):
+        """The arm (and the box it holds) during a move, on the `sim_time` timeline [s]."""
+        held, box = tw.suction.held, None
+        if held is not None:
+            g = tw.h.box_geom[held]
+            box = (tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]))
+        self._emit("motion", policy=policy, t=float(tw.d.time), pts=np.array([tw.d.xpos[b] for b in chain]), held=box)
+
+    def end_episode(self, policy: str, sim_time: float, episode: int = -1, end: str = "", detail: str = "",
+                    exec_su: float = float("nan"), planned_su: float = float("nan")):
+        self._emit("end_episode", policy=policy, sim_time=sim_time, episode=episode, end=end, detail=detail,
+                   exec_su=exec_su, planned_su=planned_su)
+
+    def layout(self, policies: list[str]) -> None:
+        """Send the viewer layout (rerun.blueprint): one tab per policy."""
+        if self.on:
+            self.rec.send_blueprint(blueprint(policies))
+
+    def step(self, policy: str, episode: int, tw, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku,
+             plan_centre, plan_half, rec: StepRecord, su: float, planned: float):
+        if not self.on:
+            return
+        boxes = []
+        for s in tw.placed:
+            g = tw.h.box_geom[s]
+            boxes.append((tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]), tw.sku(s).sku))
+        self._emit("step", policy=policy, episode=episode, rgb=rgb, depth=np.asarray(depth), perceived=np.asarray(perceived),
+                   true_hm=np.asarray(true_hm), chain=chain, tcp_path=tcp_path, action=action, sku=sku,
+                   plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su, planned=planned, boxes=boxes)
+
+    # -- what is logged
+    def _log_bin(self, centre, half):
+        self.rec.log("world/bin", self.rr.Boxes3D(centers=[centre], half_sizes=[half], colors=[[160, 160, 160]]), static=True)
+
+    def _log_motion(self, policy, t, pts, held):
+        rr, R = self.rr, self.rec
+        R.set_time("sim_time", duration=self._sim_offset[policy] + t)
+        R.log(f"{policy}/world/robot/links", _links(rr, pts))
+        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.035, colors=[[60, 60, 70]]))
+        if held is not None:
+            pos, size, quat = held
+            R.log(f"{policy}/world/held", rr.Boxes3D(centers=[pos], half_sizes=[size], quaternions=[quat],
+                                                     colors=[[230, 180, 60]]))
+        else:
+            R.log(f"{policy}/world/held", rr.Clear(recursive=False))
+
+    def _log_end_episode(self, policy, sim_time, episode=-1, end="", detail="", exec_su=float("nan"),
+                         planned_su=float("nan")):
+        self._sim_offset[policy] += sim_time
+        if end:
+            level = "INFO" if end == "max_boxes" or end == "no_feasible" and "true map: 0 " in detail else "WARN"
+            self.rec.log(f"{policy}/episode", self.rr.TextLog(
+                f"episode {episode} ended: {end}{' (' + detail + ')' if detail else ''}; executed SU {100 * exec_su:.2f} %, "
+                f"planned {100 * planned_su:.2f} %", level=level))
+
+    def _log_step(self, policy, episode, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku, plan_centre,
+                  plan_half, rec, su, planned, boxes):
+        rr, R = self.rr, self.rec
+        n = self._step[policy]
+        self._step[policy] += 1
+        R.set_time("step", sequence=n)
+        R.set_time("episode", sequence=episode)
+        p = policy
+        if rgb is not None:
+            R.log(f"{p}/camera/rgb", rr.Image(rgb).compress(jpeg_quality=85))
+        # 16-bit millimetres, as the D435i streams it (0 = hole)
+        R.log(f"{p}/camera/depth", rr.DepthImage(np.round(depth * 1000.0).astype(np.uint16), meter=1000.0))
+        top = max(int(np.max(true_hm)), int(np.max(perceived)), 1)
+        R.log(f"{p}/heightmap/perceived", rr.Image(_colour_map(perceived, 0, top, "viridis")))
+        R.log(f"{p}/heightmap/true", rr.Image(_colour_map(true_hm, 0, top, "viridis")))
+        R.log(f"{p}/heightmap/difference", rr.Image(_colour_map(np.asarray(perceived, float) - true_hm, -3, 3, "RdBu_r")))
+        if boxes:
+            centres, halves, quats, labels = (list(v) for v in zip(*boxes))
+            R.log(f"{p}/world/boxes", rr.Boxes3D(centers=centres, half_sizes=halves, quaternions=quats, labels=labels,
+                                                 fill_mode="solid"))
+        else:
+            R.log(f"{p}/world/boxes", rr.Clear(recursive=False))
+        R.log(f"{p}/world/robot/links", _links(rr, chain))
+        R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.035, colors=[[60, 60, 70]]))
+        if len(tcp_path) > 1:
+            R.log(f"{p}/world/tcp_path", rr.LineStrips3D([tcp_path], colors=[[230, 120, 20]], radii=0.002))
+        if plan_centre is not None:
+            R.log(f"{p}/world/plan", rr.Boxes3D(centers=[plan_centre], half_sizes=[plan_half], colors=[[40, 200, 60]],
+                                                labels=[f"{sku} {action}"]))
+        R.log(f"{p}/action", rr.TextLog(f"ep {episode} box {rec.k} {sku}: action {action} -> {rec.outcome} "
+                                        f"(pos {rec.pos_err_mm:.2f} mm, yaw {rec.yaw_err_deg:.2f} deg)"))
+        R.log(f"{p}/su/executed", rr.Scalars(su))
+        R.log(f"{p}/su/planned", rr.Scalars(planned))
+        if np.isfinite(rec.pos_err_mm):
+            R.log(f"{p}/error/pos_mm", rr.Scalars(rec.pos_err_mm))
+            R.log(f"{p}/error/yaw_deg", rr.Scalars(rec.yaw_err_deg))
+        if np.isfinite(rec.hm_within1):
+            R.log(f"{p}/error/heightmap_within1", rr.Scalars(rec.hm_within1))
+
+    def close(self):
+        if self.on:
+            self.rec.flush()
+            self.rec.disconnect()  # closes the file sink: the recording is complete on disk
+
+
+class Tape(Recorder):
+    """A Recorder that logs nothing and keeps every call (plain arrays: it pickles) for ``Recorder.replay``."""
+
+    def __init__(self, on: bool):
+        super().__init__(None)
+        self._on = on
+        self.calls: list[tuple[str, dict]] = []
+
+    @property
+    def on(self) -> bool:
+        return self._on
+
+    def _emit(self, kind: str, **data):
+        self.calls.append((kind, data))
+
+
+# ---------------------------------------------------------------------------- the episode
+def kinematic_chain(tw) -> list[int]:
+    """Body ids from the robot base to the suction cup."""
+    b, chain = int(tw.h.cup_body), []
+    while b:
+        chain.append(b)
+        b = int(tw.m.body_parentid[b])
+    return chain[::-1]
+
+
+def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: Recorder,
+                perception=None, bar=None, observer=None) -> EpisodeResult:
+    """One episode of `policy` in a fresh twin; perception defaults to the setup's calibration.
+
+    observer: called as observer(depth, perceived, twin) after every frame perceived, or None.
+    """
+    from agents.engine import PackingBatch
+    from agents.grid import feasibility_mask
+    from twin.camera import CameraRenderer
+    from twin.heightmap import CellRule
+    from twin.noise import apply_noise
+    from twin.perception import CameraFailure, Perception
+    from twin.task import PackingTwin
+
+    t_ep = time.perf_counter()
+    gs = setup.grid_set
+    W, L, H = gs.bin_size
+    rules = setup.ruleset.rules
+    seq = episode_sequence(setup, episode)
+    twin_seed, noise_seed = episode_seeds(setup.seed, episode)
+    tw = PackingTwin(setup.twin_set, seed=twin_seed, max_boxes=setup.max_boxes, sequence=seq)
+    rng = np.random.default_rng(noise_seed)
+    rule = CellRule.from_box_set(gs)
+    perception = perception or Perception(setup.calibration, rule, opening=setup.opening)
+    cam = CameraRenderer(tw.m, tw.h.camera)
+    rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if recorder.on else None
+    # the decision batch (perceived map) and the planned replay (true grid), both on episode `episode`
+    buf = setup.buffer
+    dec = PackingBatch(gs, 1, seed=setup.seed, rules=setup.ruleset.rules)
+    plan = PackingBatch(gs, 1, seed=setup.seed, rules=setup.ruleset.rules, buffer=buf)
+    for b in (dec, plan):
+        b.next_episode = episode
+        b.reset()
+    plan_alive = True
+    chain = kinematic_chain(tw)
+    tcp_path: list[np.ndarray] = []
+    every = [0]
+
+    def on_step(d):  # TCP path every 5 physics steps (10 ms), the arm every 50 (100 ms)
+        every[0] += 1
+        if every[0] % 5 == 0:
+            tcp_path.append(d.site_xpos[tw.h.tcp].copy())
+        if every[0] % 50 == 0:
+            recorder.motion(policy_name, tw, chain)
+
+    tw.exec.on_step = on_step if recorder.on else None
+    recorder.bin(tw)
+    steps: list[StepRecord] = []
+    end, end_detail = "max_boxes", ""
+
+    def why_full(perceived, true_hm, cand_cells) -> str:
+        """No candidate fits the perceived map: does one fit the true map (perception ended the episode)?"""
+        t = torch.from_numpy(true_hm)[None].expand(len(cand_cells), W, L)
+        n = int(feasibility_mask(t, cand_cells, H, rules).sum())
+        diff = perceived - true_hm
+        return (f"true map: {n} feasible placements; perceived map: {int((diff > 0).sum())} cells above, "
+                f"{int((diff < 0).sum())} below the true one")
+
+    last = [None]  # the previous frame's perception: a hole keeps the height last seen there
+
+    def sense():
+        depth = apply_noise(cam.depth(tw.d), cam.intrinsics, setup.noise, rng)
+        last[0] = perception(depth, prior=last[0])
+        if observer is not None:
+            observer(depth, last[0], tw)
+        return depth, last[0].heightmap, tw.true_heightmap(), rgb_cam.rgb(tw.d) if rgb_cam is not None else None
+
+    # buffer (logical: waiting boxes are not simulated; the chosen one arrives at the pick station). Slot i of
+    # the twin is arrival i; current / waiting slots mirror agents.engine.PackingBatch's buffer bookkeeping.
+    cur, waiting, next_arrival = 0, list(range(1, buf + 1)), buf + 1
+    try:
+        for k in range(setup.max_boxes):
+            t0 = time.perf_counter()
+            tcp_path.clear()
+            if buf:
+                if max([cur] + waiting) >= setup.max_boxes:
+                    break  # slot pool used up: end = max_boxes
+                # the arm waits over the pick station, out of the camera's view; perceive, then the critic picks a candidate
+                p_now, yaw_now = tw.exec.tcp_target_now()
+                site = tw.d.site_xpos[tw.h.pick_site]
+                if tw.exec.move((site[0], site[1], p_now[2]), yaw_now, tw.motion.tool_speed) == "ik_failed":
+                    steps.append(StepRecord(k, tw.sku(cur).sku, None, "ik_failed", wall_s=time.perf_counter() - t0,
+                                            detail="move clear of the camera"))
+                    end = "ik_failed"
+                    break
+                depth, perceived, true_hm, rgb = sense()
+                cands = [cur] + waiting
+                cand_cells = torch.tensor([tw.sku(sl).cells for sl in cands], dtype=torch.long)
+                hm = torch.from_numpy(np.clip(perceived, 0, H))[None]
+                fits = feasibility_mask(hm.expand(len(cands), W, L), cand_cells, H, rules).flatten(1).any(1)
+                if not bool(fits.any()):
+                    end = "no_feasible"
+                    end_detail = why_full(perceived, true_hm, cand_cells)
+                    break
+                from agents.buffer import choose
+
+                j = int(choose(policy.value, hm, cand_cells[None], fits[None])[0])
+                if j > 0:
+                    cur, waiting[j - 1] = waiting[j - 1], cur
+                if plan_alive:
+                    plan.select(torch.tensor([j]))
+                slot = tw.task.present_box(tw.m, tw.d, tw.rng, slot=cur)
+                tw.current = slot
+            else:
+                slot = tw.present_next()
+            sku = tw.sku(slot)
+            cells = torch.tensor([sku.cells], dtype=torch.long)
+            if plan_alive and not torch.equal(plan.box[0], cells[0]):
+                raise RuntimeError(f"twin box {sku.cells} differs from the grid's box {plan.box[0].tolist()} at step {k}")
+            fail = tw.pick()
+            if fail is not None:
+                steps.append(StepRecord(k, sku.sku, None, fail.outcome.value, wall_s=time.perf_counter() - t0,
+                                        motion_wall_s=fail.wall_time, detail=fail.detail))
+                end = fail.outcome.value
+                break
+            if not buf:  # the arm has left the bin's view with the box
+                depth, perceived, true_hm, rgb = sense()
+            dec.heightmap[0] = torch.from_numpy(np.clip(perceived, 0, H))
+            dec.box[0] = cells[0]
+            dec.mask = feasibility_mask(dec.heightmap, dec.box, H, rules)
+            if not bool(dec.mask.any()):
+                end = "no_feasible"
+                end_detail = why_full(perceived, true_hm, cells)
+                break
+            act = policy(dec)[0]
+            r, x, y = (int(v) for v in act)
+            if not (0 <= r <= 1 and 0 <= x < W and 0 <= y < L) or not bool(dec.mask[0, r, x, y]):
+                end = "infeasible_action"  # as on the grid: an infeasible decision ends the episode (noisy heuristic)
+                steps.append(StepRecord(k, sku.sku, (r, x, y), "infeasible_action", wall_s=time.perf_counter() - t0))
+                break
+            wp, lp = (sku.cells[1], sku.cells[0]) if r else (sku.cells[0], sku.cells[1])
+            sup = int(perceived[x:x + wp, y:y + lp].max())
+            res = tw.place((r, x, y), support_cells=sup)
+            if buf:
+                cur, next_arrival = next_arrival, next_arrival + 1
+            grid_ok = None
+            if plan_alive:
+                sr = plan.step(torch.tensor([[r, x, y]]))
+                grid_ok = bool(sr.feasible[0])
+                plan_alive = not bool(sr.terminated[0])
+            rec = StepRecord(k, sku.sku, (r, x, y), res.outcome.value, res.pos_err_mm, res.yaw_err_deg, res.tilt_deg,
+                             res.z_err_mm, float(np.mean(perceived == true_hm)), float(np.mean(np.abs(perceived - true_hm) <= 1)),
+                             grid_ok, 0.0, res.wall_time, res.detail)
+            if recorder.on:
+                su_now = executed_su(tw)[0]
+                o, c = tw.bin_origin, tw.c
+                centre = o + np.array([(x + wp / 2) * c, (y + lp / 2) * c, (sup + sku.cells[2] / 2) * c])
+                recorder.step(policy_name, episode, tw, rgb, depth, perceived, true_hm,
+                              np.array([tw.d.xpos[b] for b in chain]), np.array(tcp_path), (r, x, y), sku.sku,
+                              centre, [wp * c / 2, lp * c / 2, sku.cells[2] * c / 2], rec, su_now, float(plan.su[0]))
+            rec.wall_s = time.perf_counter() - t0
+            steps.append(rec)
+            if bar is not None:
+                bar.update(1)
+            if res.outcome.value in FATAL:
+                end = res.outcome.value
+                break
+    except CameraFailure as e:  # a frame perception cannot read: the cell stops rather than plan on a guess
+        end, end_detail = "camera_failed", str(e)
+    finally:
+        cam.close()
+        if rgb_cam is not None:
+            rgb_cam.close()
+    su_c, su_mm, n_rest = executed_su(tw)
+    if recorder.on:
+        recorder.end_episode(policy_name, float(tw.d.time), episode, end, end_detail, su_c, float(plan.su[0]))
+    # the paper reading's SU: placed volume / (W * L * stack height), from the true map and the replayed grid map
+    top_true = max(int(tw.true_heightmap().max()), 1)
+    top_plan = max(int(plan.heightmap.max()), 1)
+    comp_exec, comp_plan = su_c * H / top_true, float(plan.su[0]) * H / top_plan
+    placements = sum(1 for s in steps if s.outcome != "infeasible_action")  # physical attempts
+    return EpisodeResult(policy_name, episode, end, su_c, su_mm, float(plan.su[0]), n_rest, placements, comp_exec,
+                         comp_plan, steps, time.perf_counter() - t_ep, end_detail)
+
+
+# ---------------------------------------------------------------------------- summary
+def summarise(results: list[EpisodeResult]) -> dict:
+    """Per-policy means over episodes (SU in %, errors over the boxes that reached the bin)."""
+    steps = [s for r in results for s in r.steps if s.outcome != "infeasible_action"]  # physical attempts
+    placed = [s for s in steps if np.isfinite(s.pos_err_mm)]
+    counts = Counter(s.outcome for s in steps)
+    ex = [100 * r.exec_su for r in results]
+    pl = [100 * r.planned_su for r in results]
+    med = lambda v: float(np.median(v)) if len(v) else float("nan")
+    p95 = lambda v: float(np.percentile(v, 95)) if len(v) else float("nan")
+    return {
+        "episodes": len(results),
+        "exec_su": float(np.mean(ex)), "exec_su_sem": mean_sem(ex)[1],
+        "exec_su_mm3": float(np.mean([100 * r.exec_su_mm3 for r in results])),
+        "planned_su": float(np.mean(pl)), "planned_su_sem": mean_sem(pl)[1],
+        "gap": float(np.mean(pl) - np.mean(ex)),
+        "exec_compactness": float(np.mean([100 * r.exec_compactness for r in results])),
+        "planned_compactness": float(np.mean([100 * r.planned_compactness for r in results])),
+        "boxes": float(np.mean([r.placements for r in results])),
+        "boxes_resting": float(np.mean([r.boxes_resting for r in results])),
+        "placements": len(steps),
+        "success_rate": 100.0 * counts.get("placed", 0) / max(len(steps), 1),
+        "outcomes": dict(sorted(counts.items())),
+        "ends": dict(sorted(Counter(r.end for r in results).items())),
+        "grid_rejected": sum(1 for s in steps if s.grid_ok is False),
+        "ended_by_perception": sum(1 for r in results if r.end == "no_feasible" and not r.end_detail.startswith("true map: 0 ")),
+        "median_pos_err_mm": med([s.pos_err_mm for s in placed]), "p95_pos_err_mm": p95([s.pos_err_mm for s in placed]),
+        "median_yaw_err_deg": med([s.yaw_err_deg for s in placed]), "p95_yaw_err_deg": p95([s.yaw_err_deg for s in placed]),
+        "median_z_err_mm": med([s.z_err_mm for s in placed]),
+        "hm_within1": float(np.mean([s.hm_within1 for s in placed])) * 100 if placed else float("nan"),
+        "wall_per_box_s": float(np.mean([s.wall_s for s in steps])) if steps else float("nan"),
+        "motion_wall_per_box_s": float(np.mean([s.motion_wall_s for s in steps])) if steps else float("nan"),
+    }
+
+
+COLUMNS = (("policy", None, 16), ("ep", "episodes", 3), ("grid SU %", "grid_su", 9), ("exec SU %", "exec_su", 9), ("planned SU %", "planned_su", 12),
+           ("gap pts", "gap", 7), ("boxes/ep", "boxes", 8), ("placed %", "success_rate", 8),
+           ("pos mm", "median_pos_err_mm", 6), ("yaw deg", "median_yaw_err_deg", 7), ("wall/box s", "wall_per_box_s", 10),
+           ("paper %", "paper", 7))
+DIGITS = {"episodes": 0, "success_rate": 1}
+
+
+def format_table(doc: dict) -> str:
+    """The printed table: one row per policy, then outcomes by kind; values from doc['policies']."""
+    head = " ".join(h.ljust(w) if k is None else h.rjust(w) for h, k, w in COLUMNS)
+    lines = [head, "-" * len(head)]
+    for name, s in doc["policies"].items():
+        if "error" in s:
+            lines.append(f"{name:<16} unavailable: {s['error']}")
+            continue
+        cells = []
+        for h, k, w in COLUMNS:
+            if k is None:
+                cells.append(name.ljust(w))
+            elif k == "paper":
+                pv = PAPER_ENV2R.get(name)
+                cells.append((f"{pv:.2f}" if pv is not None else "-").rjust(w))
+            else:
+                cells.append(f"{s[k]:.{DIGITS.get(k, 2)}f}".rjust(w))
+        lines.append(" ".join(cells))
+    for name, s in doc["policies"].items():
+        if "error" not in s:
+            oc = ", ".join(f"{k} {v}" for k, v in s["outcomes"].items())
+            en = ", ".join(f"{k} {v}" for k, v in s["ends"].items())
+            lines.append(f"{name}: outcomes {oc}; episodes ended by {en}; exec SU by mm^3 {s['exec_su_mm3']:.2f} %; "
+                         f"true grid rejected {s['grid_rejected']} decisions; {s['ended_by_perception']} episodes ended "
+                         f"'no_feasible' while the true map had room; heightmap within +-1 {s['hm_within1']:.1f} %; "
+                         f"compactness (paper reading) grid {s.get('grid_compactness', float('nan')):.2f} % exec {s['exec_compactness']:.2f} % "
+                         f"planned {s['planned_compactness']:.2f} %; "
+                         f"pick start to retreat (twin.task wall_time) {s['motion_wall_per_box_s']:.2f} s/box")
+    for name, info in doc.get("agents", {}).items():
+        if info.get("borrowed"):
+            lines.append(f"{name}: no agent trained under rules {doc['rules']!r} is shipped; the one trained under the "
+                         f"literal rules acted ({info['checkpoint']})")
+    lines.append("paper %: the paper's Env-2-r row (real UR5e): Heuristic 58.93, Noisy 47.58, RL 27.75, H2RL 59.10")
+    return "\n".join(lines)
+
+
+RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
+
+
+def episode_from_dict(d: dict) -> EpisodeResult:
+    steps = [StepRecord(**{**st, "action": None if st["action"] is None else tuple(st["action"])}) for st in d["steps"]]
+    return EpisodeResult(**{**d, "steps": steps})
+
+
+def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
+    """Episodes already measured in a partial --json of the same configuration (a killed run)."""
+    p = Path(path)
+    if not p.is_file():
+        return {}
+    try:
+        old = json.loads(p.read_text())
+    except json.JSONDecodeError:
+        raise RealSimError(f"--resume: {path} is not valid JSON; delete it or pass another --json") from None
+    diff = [k for k in RESUME_KEYS if old.get(k) != doc.get(k)]
+    if diff:
+        raise RealSimError(f"--resume: {path} was written with other settings ({', '.join(diff)}); rerun without --resume or use another --json")
+    return {n: [episode_from_dict(e) for e in eps] for n, eps in (old.get("episodes_detail") or {}).items()}
+
+
+def git_commit() -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+# ---------------------------------------------------------------------------- CLI
+def make_setup(args) -> Setup:
+    """Validate the arguments that every run shares; RealSimError (one line) on a bad one."""
+    from twin.noise import NoiseError, load_noise
+    from twin.perception import CalibrationError, load_calibration
+
+    if args.episodes < 1:
+        raise RealSimError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.workers is None:
+        from eval.parallel import default_workers
+
+        args.workers = default_workers()
+    if args.workers < 1:
+        raise RealSimError(f"--workers must be >= 1 (1: in this process), got {args.workers}")
+    if args.max_boxes < 1:
+        raise RealSimError(f"--max-boxes must be >= 1, got {args.max_boxes}")
+    if not 0 <= args.buffer <= 5:
+        raise RealSimError(f"--buffer must be in 0..5 (0 = no buffer), got {args.buffer}")
+    if args.buffer >= args.max_boxes:
+        raise RealSimError(f"--buffer {args.buffer} needs --max-boxes > {args.buffer}")
+    if args.lookahead < 0:
+        raise RealSimError(f"--lookahead must be >= 0 (0 = off), got {args.lookahead}")
+    try:
+        rs = get_ruleset(args.rules, rotation=args.rotation)
+    except ValueError as e:
+        raise RealSimError(f"--rules: {e}") from None
+    try:
+        grid_set = load_box_set(args.boxes)
+    except BoxSetError as e:
+        raise RealSimError(f"--boxes: {e}") from None
+    twin_set, index = twin_catalogue(grid_set)
+    try:
+        noise = load_noise(args.noise)
+    except NoiseError as e:
+        raise RealSimError(f"--noise: {e}") from None
+    try:
+        cal = load_calibration(args.calibration)
+    except CalibrationError as e:
+        raise RealSimError(f"--calibration: {e}") from None
+    cal_bin = tuple(float(v) for v in cal.bin_mm)
+    box_bin = tuple(float(n * grid_set.cell_mm) for n in grid_set.bin_size)
+    if cal_bin != box_bin:
+        mm = lambda b: " x ".join(f"{v:g}" for v in b)  # noqa: E731
+        raise RealSimError(f"--boxes {args.boxes}: its bin is {mm(box_bin)} mm, the cell's calibration "
+                           f"({cal.path or 'default'}) is for a {mm(cal_bin)} mm bin; use a box set for that bin "
+                           f"(env2r, env2) or a --calibration measured for this one")
+    return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
+                 args.lookahead, args.opening == "on")
+
+
+def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
+    """(SU, compactness) of `policy` playing `episode` on the grid alone: exact heightmaps, no physics."""
+    from agents.engine import PackingBatch
+
+    b = PackingBatch(setup.grid_set, 1, seed=setup.seed, rules=setup.ruleset.rules, buffer=setup.buffer)
+    b.next_episode = episode
+    b.reset()
+    for _ in range(setup.max_boxes - setup.buffer):  # truncated like the twin's episode (its slot pool)
+        if setup.buffer:
+            from agents.buffer import choose
+
+            fits = b.candidate_masks().flatten(2).any(2)
+            b.select(choose(policy.value, b.heightmap, torch.cat([b.box[:, None], b.waiting], 1), fits))
+        if bool(b.step(policy(b)).terminated[0]):
+            break
+    top = max(int(b.heightmap.max()), 1)
+    return float(b.su[0]), float(b.placed_volume[0]) / (b.W * b.L * top)
+
+
+def grid_reference(name: str, setup: Setup, args, cache: dict) -> dict:
+    """The same policy on the grid alone, same episodes (eval.grid's number for them)."""
+    su, comp = [], []
+    for e in range(args.episodes):
+        pol = build_policy(name, setup, e, args.checkpoint if name in LEARNED_POLICIES else None, args.device, cache)
+        s, c = grid_episode(pol, setup, e)
+        su.append(100 * s)
+        comp.append(100 * c)
+    return {"grid_su": float(np.mean(su)), "grid_su_sem": mean_sem(su)[1], "grid_compactness": float(np.mean(comp))}
+
+
+def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
+    """Check --policy and load the learned agents; returns the runnable names. An unavailable agent in the
+    default list is reported in doc['policies'] and skipped; one asked for explicitly is an error."""
+    explicit = args.policy is not None
+    names = list(args.policy) if explicit else list(DEFAULT_POLICIES)
+    bad = [n for n in names if n not in POLICIES and not is_plugin(n)]
+    if bad:
+        raise RealSimError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)}, or module.path:factory")
+    if len(set(names)) != len(names):
+        raise RealSimError(f"--policy lists a policy twice: {' '.join(names)}")
+    if setup.lookahead and any(n not in LEARNED_POLICIES for n in names):
+        raise RealSimError(f"--lookahead {setup.lookahead}: it re-ranks a learned actor's placements; pass --policy with only "
+                           f"{' / '.join(LEARNED_POLICIES)}")
+    if setup.buffer and any(n not in LEARNED_POLICIES for n in names):
+        raise RealSimError(f"--buffer {setup.buffer}: buffer control needs a learned critic; pass --policy with only "
+                           f"{' / '.join(LEARNED_POLICIES)}")
+    if args.checkpoint is not None and not any(n in LEARNED_POLICIES for n in names):
+        raise RealSimError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
+    if any(n in LEARNED_POLICIES for n in names):
+        from agents.learned import CheckpointError  # torch nets: imported only when a learned agent is asked for
+    else:
+        CheckpointError = ()
+    runnable = []
+    for n in names:
+        try:
+            build_policy(n, setup, 0, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
+        except PluginError as e:
+            raise RealSimError(str(e)) from None
+        except CheckpointError as e:
+            if explicit:
+                raise RealSimError(f"--policy {n}: {e}") from None
+            doc["policies"][n] = {"error": str(e)}
+            print(f"note: {n} unavailable: {e}", file=sys.stderr)
+            continue
+        runnable.append(n)
+        if n in cache:
+            doc.setdefault("agents", {})[n] = cache[n][1]
+    doc["policy_order"] = names
+    return runnable
+
+
+_WORKER_CACHE: dict = {}  # learned agents, loaded once per worker process
+
+
+def episode_job(job: tuple) -> tuple[EpisodeResult, Tape]:
+    """One episode in a worker process: (setup, policy name, episode, checkpoint, device, record[, perception]) ->
+    (result, the recorder calls it made)."""
+    setup, name, episode, checkpoint, device, record, *perception = job
+    pol = build_policy(name, setup, episode, checkpoint, device, _WORKER_CACHE)
+    tape = Tape(record)
+    return run_episode(setup, name, pol, episode, tape, perception=perception[0] if perception else None), tape
