@@ -26,6 +26,11 @@ CASES = [
     ("calibration.run", ["--out", "/no/such/dir/cal.json"], "does not exist"),
     ("agents.train", ["ppo", "--run-dir", "{out}"], "not a folder"),
     ("agents.train", ["ppo", "--run-dir", "/proc/boxtwin-run"], "not writable"),
+    ("eval.threshold", ["--run", "/no/such/run"], "no checkpoint"),
+    ("eval.threshold", ["--run", "agents/checkpoints/seeds/env2-paper-placement_student_s1", "--thresholds", "1.5"], "(0, 1)"),
+    ("eval.threshold", ["--run", "agents/checkpoints/seeds/env2-paper-placement_student_s1", "--seed", "10000"],
+     "must differ"),
+    ("eval.threshold", ["--run", "agents/checkpoints/seeds/env2-paper-placement_student_s1", "--out", "{dir}"], "directory"),
     # seeds
     ("eval.grid", ["--seed", "-1"], "seed"),
     ("eval.grid", ["--seed", str(2 ** 64)], "seed"),
