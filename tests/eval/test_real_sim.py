@@ -81,6 +81,32 @@ def test_rrd_holds_expected_entities(short_run):
     assert len(views) == 2 * 9  # per policy: 3D cell, depth, rgb, 3 heightmaps, 2 time series, the text log
 
 
+def _values(rrd, path: str, column: str) -> list:
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(rrd))
+    out = []
+    for c in reader.store(store=reader.recordings()[0]).stream().to_chunks():
+        if str(c.entity_path) == path:
+            rb = c.to_record_batch()
+            out += list(zip(rb.column("step").to_pylist(), rb.column(column).to_pylist()))
+    return [v for _, v in sorted(out)]
+
+
+def test_recorded_values_are_the_measured_ones(short_run):
+    """What the recording shows is what the JSON holds: the SU after the last box, each decision, the episode's end."""
+    for p, eps in short_run["doc"]["episodes_detail"].items():
+        ep = eps[0]
+        executed = _values(short_run["rrd"], f"/{p}/su/executed", "Scalars:scalars")
+        planned = _values(short_run["rrd"], f"/{p}/su/planned", "Scalars:scalars")
+        assert len(executed) == len([st for st in ep["steps"] if st["outcome"] != "infeasible_action"])
+        assert executed[-1][0] == pytest.approx(ep["exec_su"]) and planned[-1][0] == pytest.approx(ep["planned_su"])
+        actions = _values(short_run["rrd"], f"/{p}/action", "TextLog:text")
+        assert [f"-> {st['outcome']}" in a[0] for st, a in zip(ep["steps"], actions)] == [True] * len(actions)
+        (end,) = _values(short_run["rrd"], f"/{p}/episode", "TextLog:text")
+        assert f"ended: {ep['end']}" in end[0] and f"executed SU {100 * ep['exec_su']:.2f} %" in end[0]
+
+
 def test_json_matches_printed_table(short_run):
     doc, text = short_run["doc"], short_run["stdout"]
     rows = {ln.split()[0]: ln.split() for ln in text.splitlines() if ln.split() and ln.split()[0] in doc["policies"]}
