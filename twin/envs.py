@@ -38,7 +38,7 @@ from dm_env import specs
 
 from agents.boxes import BoxSet, load_box_set
 from agents.grid import GridRules, feasibility_mask, flat_to_rxy
-from twin.episode import FATAL, episode_seeds, episode_sequence, resting_inside, twin_catalogue
+from twin.episode import FATAL, episode_seeds, episode_sequence, twin_catalogue
 from twin.outcome import Outcome
 
 PLACEMENT_OUTCOMES = ("none",) + tuple(o.value for o in Outcome) + ("infeasible_action",)
@@ -93,7 +93,8 @@ class PlacementEnv(dm_env.Environment):
     """The placement-level twin (module docstring). box_set: agents.boxes name/path whose bin fits the
     calibration (env2r; env2 gets a derived physical catalogue); seed: the run seed."""
 
-    def __init__(self, box_set: str | BoxSet = "env2r", seed: int = 0, options: PlacementOptions = PlacementOptions()):
+    def __init__(self, box_set: str | BoxSet = "env2r", seed: int = 0, options: PlacementOptions = PlacementOptions(),
+                 cell=None):
         from twin.noise import NoiseError, load_noise
         from twin.perception import CalibrationError, load_calibration
 
@@ -124,11 +125,14 @@ class PlacementEnv(dm_env.Environment):
         self.n_actions = 2 * W * L
         self.bin_volume = W * L * H
         self.seed = int(seed)
-        self.twin = None
+        from twin.cell import TwinCell
+
+        self.cell = cell if cell is not None else TwinCell(self.twin_set, self.calibration, self.noise, o.max_boxes)
+        if o.include_true_heightmap and not isinstance(self.cell, TwinCell):
+            raise TwinEnvError("include_true_heightmap needs the twin's cell (TwinCell): other cells do not know the truth")
         self.info: StepInfo | None = None
         self.observation: dict | None = None  # the last timestep's observation
         self._next_episode = o.first_episode
-        self._cam = None
         self._reset_next = True
         self._frame_shape = (self.calibration.intrinsics.height, self.calibration.intrinsics.width)
 
@@ -159,22 +163,21 @@ class PlacementEnv(dm_env.Environment):
     def action_spec(self):
         return specs.DiscreteArray(self.n_actions, np.int64, name="action")
 
+    @property
+    def twin(self):
+        """The episode's twin.task.PackingTwin (None for a cell that is not the twin)."""
+        return getattr(self.cell, "twin", None)
+
     def reset(self) -> dm_env.TimeStep:
-        from twin.camera import CameraRenderer
         from twin.heightmap import CellRule
         from twin.perception import Perception
-        from twin.task import PackingTwin
 
-        self.close()
         e = self._next_episode
         self._next_episode += self.options.episode_stride
         self.episode = e
-        twin_seed, noise_seed = episode_seeds(self.seed, e)
         seq = episode_sequence(self.grid_set, self.seed, self.options.max_boxes, self.sku_of_cells, e)
-        self.twin = tw = PackingTwin(self.twin_set, seed=twin_seed, max_boxes=self.options.max_boxes, sequence=seq)
-        self._noise_rng = np.random.default_rng(noise_seed)
+        self.cell.reset(e, seq, self.seed)
         self._perception = Perception(self.calibration, CellRule.from_box_set(self.grid_set), opening=self.options.opening)
-        self._cam = CameraRenderer(tw.m, tw.h.camera)
         self._prior = None
         self._k = 0
         self._placed_volume = 0
@@ -191,7 +194,7 @@ class PlacementEnv(dm_env.Environment):
     def step(self, action) -> dm_env.TimeStep:
         if self._reset_next:
             return self.reset()
-        tw, k = self.twin, self._k
+        k = self._k
         self.info = StepInfo(self.episode, k)
         if self._pending is not None:
             return self._last(0.0, "none", *self._pending)
@@ -203,13 +206,13 @@ class PlacementEnv(dm_env.Environment):
             why = "outside the action space" if not 0 <= a < self.n_actions else "masked out on the perceived map"
             return self._last(0.0, "infeasible_action", "infeasible_action", f"action {a}: {why}")
         r, x, y = (int(v) for v in flat_to_rxy(torch.tensor([a]), self.W, self.L)[0])
-        cells = tw.sku(tw.current).cells
+        cells = tuple(int(v) for v in self._box)
         wp, lp = (cells[1], cells[0]) if r else (cells[0], cells[1])
         support = int(self._hm[x:x + wp, y:y + lp].max())
-        res = tw.place((r, x, y), support_cells=support)
-        self.info.result = res
+        placed = self.cell.execute((r, x, y), support)
+        res = self.info.result = placed.result
         reward = 0.0
-        if res.slot in resting_inside(tw, tw.tolerance):
+        if placed.resting_inside:
             vol = int(np.prod(cells))
             self._placed_volume += vol
             reward = vol / self.bin_volume if self.options.normalize_reward else float(vol)
@@ -228,25 +231,21 @@ class PlacementEnv(dm_env.Environment):
         return dm_env.transition(reward, self._observation(outcome, "running"))
 
     def close(self) -> None:
-        if self._cam is not None:
-            self._cam.close()
-            self._cam = None
+        self.cell.close()
 
     # internals ---------------------------------------------------------------------------------
     def _next_box(self) -> tuple[str, str] | None:
         """Present, pick and perceive the next box; (end, detail) when the episode cannot go on."""
-        from twin.noise import apply_noise
         from twin.perception import CameraFailure
 
-        tw = self.twin
-        slot = tw.present_next()
-        self._box = np.array(tw.sku(slot).cells, np.int64)
-        fail = tw.pick()
+        sku = self.cell.present()
+        self._box = np.array(sku.cells, np.int64)
+        fail = self.cell.pick()
         if fail is not None:
             self.info.result = fail
             return fail.outcome.value, fail.detail
         try:
-            self._depth = apply_noise(self._cam.depth(tw.d), self._cam.intrinsics, self.noise, self._noise_rng)
+            self._depth = self.cell.observe().depth
             self._prior = self._perception(self._depth, prior=self._prior)
         except CameraFailure as e:
             return "camera_failed", str(e)
@@ -275,7 +274,7 @@ class PlacementEnv(dm_env.Environment):
         if self.options.include_depth:
             obs["depth"] = np.asarray(self._depth, np.float32).copy()
         if self.options.include_true_heightmap:
-            obs["privileged_true_heightmap"] = self.twin.true_heightmap()
+            obs["privileged_true_heightmap"] = self.cell.true_heightmap()
         return obs
 
 
@@ -299,13 +298,14 @@ class GridPolicy:
         return r * W * L + x * L + y
 
 
-def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options) -> PlacementEnv:
-    """The placement-level twin as a dm_env.Environment; options: the fields of PlacementOptions."""
+def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, cell=None, **options) -> PlacementEnv:
+    """The placement-level twin as a dm_env.Environment; options: the fields of PlacementOptions; cell: a
+    twin.cell.Cell to pack in instead of the twin (default: twin.cell.TwinCell)."""
     names = {f.name for f in dataclasses.fields(PlacementOptions)}
     bad = sorted(set(options) - names)
     if bad:
         raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
-    return PlacementEnv(box_set, seed, PlacementOptions(**options))
+    return PlacementEnv(box_set, seed, PlacementOptions(**options), cell=cell)
 
 
 # ------------------------------------------------------------------------------------ joint level

@@ -189,3 +189,38 @@ class JointEnvConformance(test_utils.EnvironmentTestMixin, absltest.TestCase):
 
 if __name__ == "__main__":
     absltest.main()
+
+
+def test_the_loop_runs_on_a_replayed_cell(tmp_path):
+    """The env's loop against something other than the twin: a finished run's frames and outcomes (twin.cell.ReplayCell)."""
+    from agents.policy import get_ruleset, make_policy
+    from eval import real_sim
+    from twin.cell import Cell, ReplayCell, ReplayError
+    from twin.perception import load_calibration
+
+    js, rrd = tmp_path / "run.json", tmp_path / "run.rrd"
+    assert real_sim.main(["--policy", "heuristic", "--episodes", "1", "--max-boxes", "3", "--seed", "6", "--noise", "none",
+                          "--rrd", str(rrd), "--json", str(js), "--workers", "1", "--quiet"]) == 0
+    ep = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
+    from agents.boxes import load_box_set
+
+    cell = ReplayCell(str(js), str(rrd), "heuristic", load_box_set("env2r"), load_calibration(None))
+    assert isinstance(cell, Cell)
+    env = make_placement_env("env2r", seed=6, max_boxes=3, noise="none", cell=cell)
+    assert env.twin is None
+    pol = GridPolicy(make_policy("heuristic", env.grid_set, seed=6 * 100_003, reading=get_ruleset("literal").reading), env)
+    chosen = []
+    steps, _ = play(env, lambda obs: chosen.append(pol(obs)) or chosen[-1])
+    W, L = env.W, env.L
+    assert [(a // (W * L), a % (W * L) // L, a % L) for a in chosen] == [tuple(s["action"]) for s in ep["steps"]]
+    assert [PLACEMENT_OUTCOMES[int(t.observation["placement"])] for t in steps] == [s["outcome"] for s in ep["steps"]]
+    assert ENDS[int(steps[-1].observation["end"])] == ep["end"]
+    # a decision the run did not make cannot be replayed
+    env2 = make_placement_env("env2r", seed=6, max_boxes=3, noise="none", cell=cell)
+    ts = env2.reset()
+    other = int(np.flatnonzero(ts.observation["action_mask"])[-1])
+    assert other != chosen[0]
+    with pytest.raises(ReplayError, match="follows the recorded decisions"):
+        env2.step(other)
+    with pytest.raises(ReplayError, match="seed 7"):
+        make_placement_env("env2r", seed=7, max_boxes=3, noise="none", cell=cell).reset()
