@@ -96,3 +96,27 @@ def test_composer_step_drives_the_servos():
     for _ in range(100):  # 1 s at the 10 ms control step
         ts = env.step(target)
     np.testing.assert_allclose(ts.observation["ur5e/joint_positions"], target, atol=2e-3)
+
+
+def test_a_box_released_over_an_edge_topples():
+    """A 16 x 16 box whose footprint is 5 of its 16 cells over a 16 x 16 x 10 box tips off the edge: toppled."""
+    tw = PackingTwin(seed=1, max_boxes=3, sequence=[4, 10, 0])
+    c, o = tw.c, tw.bin_origin
+    tw.task.place_directly(tw.m, tw.d, 0, o + np.array([8 * c, 8 * c, 0.049]), 0.0)
+    mujoco.mj_forward(tw.m, tw.d)
+    tw.placed.append(0)
+    for _ in range(200):
+        mujoco.mj_step(tw.m, tw.d)
+    tw.current = tw.task.present_box(tw.m, tw.d, tw.rng)
+    assert tw.pick() is None
+    r = tw.place((0, 11, 0), support_cells=10)
+    assert r.outcome is Outcome.TOPPLED and r.tilt_deg > 20.0
+
+
+def test_a_box_out_of_reach_is_ik_failed():
+    tw = PackingTwin(seed=1, max_boxes=2, sequence=[0, 0])
+    s = tw.present_next()
+    tw.task.place_directly(tw.m, tw.d, s, np.array([2.5, 0.0, 0.05]), 0.0)  # 2.5 m out: beyond the UR5e's 0.85 m
+    mujoco.mj_forward(tw.m, tw.d)
+    r = tw.pick()
+    assert r is not None and r.outcome is Outcome.IK_FAILED and "approach" in r.detail
