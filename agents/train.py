@@ -71,6 +71,7 @@ class Args:
     shift_min: int = 0  # teacher: its minimum shift (--rules paper: 1)
     noise_mode: str = "literal"  # teacher: how a shifted decision is executed (agents.heuristics.NOISE_MODES; paper: inside)
     teacher: str = ""  # student: path to a teacher (or student) checkpoint whose critic initialises ours
+    init: str = ""  # ppo / student: a checkpoint whose actor and critic start this run (fine-tuning); fresh optimiser, step 0
     width: int = 32  # conv channels of both nets
     hidden: int = 128  # critic MLP width
     arch: str = "unet"  # actor layout (agents.nets.ARCHS): unet | lite (faster, learns worse: docs/learning.md)
@@ -132,6 +133,12 @@ def parse_args(argv=None) -> Args:
         p.error("student needs --teacher PATH (a checkpoint written by `python -m agents.train teacher`)")
     if args.algo != "student" and args.teacher:
         p.error(f"--teacher is only for the student, not {args.algo}")
+    if args.init and args.algo == "teacher":
+        p.error("--init starts a learner (ppo, student) from a checkpoint's actor and critic; a teacher has no actor")
+    if args.init and not Path(args.init).is_file():
+        p.error(f"--init {args.init}: no such checkpoint file")
+    if args.init and args.resume:
+        p.error("--init and --resume exclude each other: --resume continues a run, --init starts one")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         p.error("--device cuda given but no CUDA device is visible; use --device cpu")
     if args.backend not in ("direct", "process", "ray"):
@@ -398,7 +405,9 @@ def make_loss(actor, critic, args: Args):
 
 
 # ---------------------------------------------------------------- main loop
-def train(args: Args) -> dict:
+def train(args: Args, env_factory=None) -> dict:
+    """Train as `args` says. env_factory: `env_factory(seed) -> EnvBase` with the grid env's keys and specs, batch
+    [num_envs], to collect in instead of the grid (twin.finetune passes the placement-level twin); None: the grid."""
     torch.set_num_threads(args.threads)
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -428,7 +437,18 @@ def train(args: Args) -> dict:
         if resumed.get("actor") is not None:
             actor_net.load_state_dict(resumed["actor"])
         state.update({k: resumed[k] for k in state if k in resumed})
-    elif args.algo == "student":
+    elif args.init:
+        init = load_checkpoint(args.init, args.env)
+        if init.get("actor") is None:
+            raise CheckpointError(f"--init {args.init} is a {init['kind']} checkpoint without an actor; pass a ppo or student one")
+        cfg = {"width": 32, "hidden": 128, "features": "base", "arch": "unet", **init["nets"]["critic"], **init["nets"].get("actor", {})}
+        ours = {"width": args.width, "hidden": args.hidden, "features": args.features, "arch": args.arch}
+        diff = ", ".join(f"--{k} {cfg[k]}" for k in ours if cfg.get(k) != ours[k])
+        if diff:
+            raise CheckpointError(f"--init {args.init} has nets {ours | {k: cfg.get(k) for k in ours}}; pass {diff}")
+        actor_net.load_state_dict(init["actor"])
+        critic_net.load_state_dict(init["critic"])
+    if not args.resume and args.algo == "student" and not args.init:
         teacher = load_checkpoint(args.teacher, args.env)
         t_rules = {"default": "literal"}.get(teacher.get("rules", "default"), teacher.get("rules", "default"))
         if t_rules != {"default": "literal"}.get(args.rules, args.rules):
@@ -469,7 +489,8 @@ def train(args: Args) -> dict:
 
     # A resumed run re-seeds its envs past the step it reached, so it does not replay episodes.
     env_seed = args.seed + 7919 * state["step"]
-    env_fn = partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device)
+    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device) if env_factory is None
+              else partial(env_factory, env_seed))
     frames_per_batch = args.num_envs * args.rollout_len * args.num_collectors
     ckw = dict(frames_per_batch=frames_per_batch, total_frames=-1, device=args.device,
                auto_register_policy_transforms=False)
@@ -624,10 +645,15 @@ def train(args: Args) -> dict:
     return state
 
 
-def main(argv=None):
+def main(argv=None, env_factory=None):
+    """The command line; env_factory: as train()'s (twin.finetune passes the twin)."""
     args = parse_args(argv)
+    return run_main(args, env_factory)
+
+
+def run_main(args: Args, env_factory=None):
     try:
-        state = train(args)
+        state = train(args, env_factory=env_factory)
     except CheckpointError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
