@@ -672,7 +672,7 @@ def git_commit() -> str:
 def make_setup(args) -> Setup:
     """Validate the arguments that every run shares; RealSimError (one line) on a bad one."""
     from twin.noise import NoiseError, load_noise
-    from twin.perception import CalibrationError, load_calibration
+    from twin.perception import CalibrationError, bin_mismatch, load_calibration
 
     if args.episodes < 1:
         raise RealSimError(f"--episodes must be >= 1, got {args.episodes}")
@@ -707,13 +707,9 @@ def make_setup(args) -> Setup:
         cal = load_calibration(args.calibration)
     except CalibrationError as e:
         raise RealSimError(f"--calibration: {e}") from None
-    cal_bin = tuple(float(v) for v in cal.bin_mm)
-    box_bin = tuple(float(n * grid_set.cell_mm) for n in grid_set.bin_size)
-    if cal_bin != box_bin:
-        mm = lambda b: " x ".join(f"{v:g}" for v in b)  # noqa: E731
-        raise RealSimError(f"--boxes {args.boxes}: its bin is {mm(box_bin)} mm, the cell's calibration "
-                           f"({cal.path or 'default'}) is for a {mm(cal_bin)} mm bin; use a box set for that bin "
-                           f"(env2r, env2) or a --calibration measured for this one")
+    why = bin_mismatch(cal, grid_set)
+    if why:
+        raise RealSimError(f"--boxes {args.boxes}: {why.replace('a calibration measured', 'a --calibration measured')}")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on")
 

@@ -96,7 +96,7 @@ class PlacementEnv(dm_env.Environment):
     def __init__(self, box_set: str | BoxSet = "env2r", seed: int = 0, options: PlacementOptions = PlacementOptions(),
                  cell=None):
         from twin.noise import NoiseError, load_noise
-        from twin.perception import CalibrationError, load_calibration
+        from twin.perception import CalibrationError, bin_mismatch, load_calibration
 
         try:
             self.grid_set = load_box_set(box_set) if isinstance(box_set, str) else box_set
@@ -116,11 +116,9 @@ class PlacementEnv(dm_env.Environment):
         except (NoiseError, CalibrationError) as e:
             raise TwinEnvError(str(e)) from None
         W, L, H = self.grid_set.bin_size
-        cal_bin = tuple(float(v) for v in self.calibration.bin_mm)
-        box_bin = tuple(float(n * self.grid_set.cell_mm) for n in self.grid_set.bin_size)
-        if cal_bin != box_bin:
-            raise TwinEnvError(f"box_set {self.grid_set.name!r}: its bin is {box_bin} mm, the calibration is for a "
-                               f"{cal_bin} mm bin; use a box set for that bin (env2r, env2) or a calibration for this one")
+        why = bin_mismatch(self.calibration, self.grid_set)
+        if why:
+            raise TwinEnvError(f"box_set {self.grid_set.name!r}: {why}")
         self.W, self.L, self.H = W, L, H
         self.n_actions = 2 * W * L
         self.bin_volume = W * L * H

@@ -78,7 +78,7 @@ def test_bad_options_are_one_line_errors(kwargs, needle):
 
 
 def test_a_box_set_for_another_bin_is_refused():
-    with pytest.raises(TwinEnvError, match="calibration is for a"):
+    with pytest.raises(TwinEnvError, match="calibration .* is for a"):
         make_placement_env("env1")
 
 
