@@ -4,7 +4,7 @@
     python -m eval.report --check        # exit 1 if the page is not what the JSON gives (CI-friendly)
 
 Sources (each written by the command named in the page): docs/results/bench_train.json (eval.bench_train),
-bench_twin_env.json (eval.bench_twin_env),
+bench_twin_env.json (eval.bench_twin_env), threshold_<env>-<rules>.json (eval.threshold),
 ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>[-<rotation>].json (eval.learners),
 cap_<env>-<rules>.json (eval.cap --json); published_<rules>.json holds a peer's published numbers (with their source),
 set beside ours on the same rule set.
@@ -140,6 +140,19 @@ def render(results: Path = RESULTS) -> str:
         if png.is_file():
             out += [f"Training curves (`python -m eval.curves`, mean over seeds, band: range of the seeds): "
                     f"![curves](results/{png.name})", ""]
+    for f in sorted(results.glob("threshold_*.json")):
+        doc = _load(f)
+        pct = lambda d: f"{100 * d['value']:.2f} [{100 * d['ci95'][0]:.2f}, {100 * d['ci95'][1]:.2f}]"  # noqa: E731
+        sel = ", ".join(f"{t}: {100 * v:.2f}" for t, v in doc["select_mean_su"].items())
+        rows = "\n".join(f"| {k} | {pct(v)} |" for k, v in doc["report"].items())
+        d = doc["chosen_minus_env"]
+        out += [f"## Feasibility blocking: {doc['env']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
+                f"Chosen on seed {doc['select_seed']} ({doc['select_episodes']} episodes; mean volume SU % per threshold: {sel}): "
+                f"**{doc['chosen']}**. Reported on seed {doc['seed']}, {doc['episodes']} episodes, volume SU % [95 % CI "
+                f"across {len(doc['runs'])} training seeds]:", "",
+                "| mask | SU % |", "|---|---:|", rows, "",
+                f"Chosen threshold minus the env mask: {100 * d['value']:.2f} points [{100 * d['ci95'][0]:.2f}, "
+                f"{100 * d['ci95'][1]:.2f}].", ""]
     for f in sorted(results.glob("published_*.json")):
         pub = _load(f)
         docs = {}
