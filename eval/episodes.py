@@ -115,6 +115,7 @@ class StepRecord:
     wall_s: float = 0.0
     motion_wall_s: float = 0.0
     detail: str = ""
+    support: int | None = None  # the perceived level (cells) under the footprint that the box was set down on
 
 
 @dataclass
@@ -524,7 +525,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 plan_alive = not bool(sr.terminated[0])
             rec = StepRecord(k, sku.sku, (r, x, y), res.outcome.value, res.pos_err_mm, res.yaw_err_deg, res.tilt_deg,
                              res.z_err_mm, float(np.mean(perceived == true_hm)), float(np.mean(np.abs(perceived - true_hm) <= 1)),
-                             grid_ok, 0.0, res.wall_time, res.detail)
+                             grid_ok, 0.0, res.wall_time, res.detail, support=sup)
             if recorder.on:
                 su_now = executed_su(tw)[0]
                 o, c = tw.bin_origin, tw.c
@@ -636,6 +637,22 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
+
+
+def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
+    """One episode for `--trace`: the box sequence in cells and each decision (r, x, y, z) as executed, z = the
+    perceived level it was set down on (null where the decision was infeasible), with the end and the SU."""
+    cells = {s.sku: list(s.cells) for s in setup.twin_set.skus}
+    rules = setup.ruleset.rules
+    head = {"box_set": setup.grid_set.name, "bin": list(setup.grid_set.bin_size), "seed": setup.seed,
+            "feasibility": rules.feasibility, "rotation": "on" if rules.rotation else "off"}
+    if rules.feasibility == "support":
+        head["support"] = rules.support
+    return {"policy": policy, "episode": r.episode, **head, "su": r.exec_su, "planned_su": r.planned_su, "end": r.end,
+            "boxes": [cells[s.sku] for s in r.steps],
+            "decisions": [[*s.action, s.support if s.outcome != "infeasible_action" else None]
+                          for s in r.steps if s.action is not None],
+            "outcomes": [s.outcome for s in r.steps]}
 
 
 def episode_from_dict(d: dict) -> EpisodeResult:

@@ -28,6 +28,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
 
 import argparse
+import json
 import sys
 from dataclasses import asdict
 
@@ -38,14 +39,14 @@ from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            blueprint, build_policy, episode_from_dict, episode_job, episode_sequence, format_table,
                            get_ruleset, git_commit, grid_episode, grid_reference, kinematic_chain, load_partial, make_setup,
-                           resolve_policies, run_episode, summarise, twin_catalogue)
+                           resolve_policies, run_episode, summarise, trace_line, twin_catalogue)
 
 # the command line is this module's own; the rest is eval.episodes', named here for callers of eval.real_sim
 __all__ = ["build_parser", "main", "run", "COLUMNS", "DEFAULT_EPISODES", "DEFAULT_MAX_BOXES", "DEFAULT_POLICIES", "DEFAULT_RRD",
            "DIGITS", "FATAL", "PAPER_ENV2R", "RESUME_KEYS", "EpisodeResult", "RealSimError", "Recorder", "Setup", "StepRecord",
            "Tape", "blueprint", "build_policy", "episode_from_dict", "episode_job", "episode_sequence", "format_table",
            "get_ruleset", "git_commit", "grid_episode", "grid_reference", "kinematic_chain", "load_partial", "make_setup",
-           "resolve_policies", "run_episode", "summarise", "twin_catalogue"]
+           "resolve_policies", "run_episode", "summarise", "trace_line", "twin_catalogue"]
 def _rrd_path(value: str):
     return "none" if value.lower() == "none" else output_path(value)
 
@@ -72,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", type=_rrd_path, default=None, help=f"rerun recording path; 'none' to skip (default: {DEFAULT_RRD})")
     p.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
     p.add_argument("--json", type=output_path, default=None, help="write every number (summary and per episode/box) to this JSON file")
+    p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
+                   help="write one JSON line per episode: boxes and decisions (r, x, y, z) as executed (as eval.grid --trace)")
     p.add_argument("--device", type=device, default="cpu", help="torch device of the learned agents (cpu, cuda)")
     p.add_argument("--sweep", default=None, choices=("noise", "calibration"), help="robustness sweep instead: noise or calibration (eval.real_sweep)")
     p.add_argument("--out-dir", type=output_dir, default="runs/real_sweep", help="--sweep: where the table JSON and PNG go (default: %(default)s)")
@@ -150,6 +153,11 @@ def run(args) -> dict:
     doc["policies"] = {n: doc["policies"][n] for n in doc["policy_order"] if n in doc["policies"]}
     if args.json:
         atomic_json(doc, args.json)
+    if args.trace:
+        from agents.atomic import atomic_write_text
+
+        atomic_write_text(args.trace, "".join(json.dumps(trace_line(n, setup, r), separators=(",", ":")) + "\n"
+                                              for n in runnable for r in results[n]))
     return doc
 
 

@@ -192,10 +192,21 @@ def test_env2_gets_a_derived_catalogue_with_the_grids_boxes():
 
 def test_exact_perception_plans_what_the_grid_plays(tmp_path):
     """With clean depth the perceived map is the true one: the twin's decisions are the grid's decisions."""
-    js = tmp_path / "clean.json"
-    assert real_sim.main(["--policy", "heuristic", *SHORT, "--noise", "none", "--rrd", "none", "--json", str(js)]) == 0
+    js, tr = tmp_path / "clean.json", tmp_path / "trace.jsonl"
+    assert real_sim.main(["--policy", "heuristic", *SHORT, "--noise", "none", "--rrd", "none", "--json", str(js),
+                          "--trace", str(tr)]) == 0
     s = json.loads(js.read_text())["policies"]["heuristic"]
     assert s["grid_su"] == pytest.approx(s["planned_su"]) and s["hm_within1"] == 100.0
+    # the trace replays on the grid: each decision's z is where the grid puts that box
+    from agents.grid import place
+
+    (line,) = tr.read_text().splitlines()
+    t = json.loads(line)
+    assert t["policy"] == "heuristic" and t["episode"] == 0 and t["bin"] == [30, 30, 30] and len(t["decisions"]) == 3
+    hm = torch.zeros(1, 30, 30, dtype=torch.long)
+    for box, (r, x, y, z) in zip(t["boxes"], t["decisions"]):
+        hm, z_grid = place(hm, torch.tensor([box]), torch.tensor([[r, x, y]]))
+        assert int(z_grid[0]) == z
 
 
 def test_buffer_control_in_the_twin(ppo_checkpoint, tmp_path):
