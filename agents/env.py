@@ -20,6 +20,28 @@ from agents.engine import PackingBatch
 from agents.grid import GridRules, flat_to_rxy
 
 
+def grid_specs(box_set: BoxSet, batch_shape: tuple = (), device: torch.device | str = "cpu") -> dict:
+    """The grid env's specs for a batch shape (``()``: one episode), keyed observation, action, reward, done:
+    every env with this env's keys (the twin's TorchRL env too) declares them from here."""
+    b, dev = tuple(batch_shape), device
+    W, L, H = box_set.bin_size
+    mx = torch.tensor(box_set.max_cells(), dtype=torch.long)
+    flag = lambda: Categorical(2, shape=b + (1,), dtype=torch.bool, device=dev)  # noqa: E731
+    return {
+        "observation": Composite(
+            heightmap=Bounded(0, H, shape=b + (W, L), dtype=torch.int64, device=dev),
+            box=Bounded(torch.ones(b + (3,), dtype=torch.long), mx.expand(b + (3,)).clone(), shape=b + (3,),
+                        dtype=torch.int64, device=dev),
+            action_mask=Categorical(2, shape=b + (2 * W * L,), dtype=torch.bool, device=dev),
+            su=Bounded(0.0, 1.0, shape=b + (1,), dtype=torch.float32, device=dev),
+            shape=b,
+        ),
+        "action": Categorical(2 * W * L, shape=b, dtype=torch.int64, device=dev),
+        "reward": Unbounded(shape=b + (1,), dtype=torch.float32, device=dev),
+        "done": Composite(done=flag(), terminated=flag(), truncated=flag(), shape=b),
+    }
+
+
 class PackingEnv(EnvBase):
     """B online 3D-BPP episodes in one tensor state (paper section III-A)."""
 
@@ -39,24 +61,9 @@ class PackingEnv(EnvBase):
         self._make_specs()
 
     def _make_specs(self) -> None:
-        B, W, L, H = self.batch_size[0], self.W, self.L, self.H
-        bs = self.batch_size
-        mx = torch.tensor(self.box_set.max_cells(), dtype=torch.long)
-        self.observation_spec = Composite(
-            heightmap=Bounded(0, H, shape=(B, W, L), dtype=torch.int64, device=self.device),
-            box=Bounded(torch.ones(B, 3, dtype=torch.long), mx.expand(B, 3).clone(), shape=(B, 3), dtype=torch.int64, device=self.device),
-            action_mask=Categorical(2, shape=(B, self.n_actions), dtype=torch.bool, device=self.device),
-            su=Bounded(0.0, 1.0, shape=(B, 1), dtype=torch.float32, device=self.device),
-            shape=bs,
-        )
-        self.action_spec = Categorical(self.n_actions, shape=bs, dtype=torch.int64, device=self.device)
-        self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=self.device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(B, 1), dtype=torch.bool, device=self.device),
-            terminated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=self.device),
-            truncated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=self.device),
-            shape=bs,
-        )
+        sp = grid_specs(self.box_set, tuple(self.batch_size), self.device)
+        self.observation_spec, self.action_spec = sp["observation"], sp["action"]
+        self.reward_spec, self.done_spec = sp["reward"], sp["done"]
 
     def _obs(self) -> dict:
         e = self.engine

@@ -16,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Categorical
 from torchrl.envs import EnvBase
 
+from agents.env import grid_specs
 from twin.envs import ENDS, PLACEMENT_OUTCOMES, make_placement_env
 
 
@@ -30,27 +31,12 @@ class TwinPlacementEnv(EnvBase):
     def __init__(self, box_set="env2r", seed: int = 0, device: str = "cpu", **options):
         super().__init__(device=device, batch_size=torch.Size([]))
         self.env = make_placement_env(box_set, seed, **options)
-        W, L, H = self.env.W, self.env.L, self.env.H
-        n = self.env.n_actions
-        mx = torch.tensor(self.env.grid_set.max_cells(), dtype=torch.long)
-        dev = self.device
-        self.observation_spec = Composite(
-            heightmap=Bounded(0, H, shape=(W, L), dtype=torch.int64, device=dev),
-            box=Bounded(torch.ones(3, dtype=torch.long), mx, shape=(3,), dtype=torch.int64, device=dev),
-            action_mask=Categorical(2, shape=(n,), dtype=torch.bool, device=dev),
-            su=Bounded(0.0, 1.0, shape=(1,), dtype=torch.float32, device=dev),
-            placement=Categorical(len(PLACEMENT_OUTCOMES), shape=(), dtype=torch.int64, device=dev),
-            end=Categorical(len(ENDS), shape=(), dtype=torch.int64, device=dev),
-            shape=(),
-        )
-        self.action_spec = Categorical(n, shape=(), dtype=torch.int64, device=dev)
-        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=dev)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
-            terminated=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
-            truncated=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
-            shape=(),
-        )
+        sp = grid_specs(self.env.grid_set, (), self.device)
+        obs = sp["observation"]
+        obs["placement"] = Categorical(len(PLACEMENT_OUTCOMES), shape=(), dtype=torch.int64, device=self.device)
+        obs["end"] = Categorical(len(ENDS), shape=(), dtype=torch.int64, device=self.device)
+        self.observation_spec, self.action_spec = obs, sp["action"]
+        self.reward_spec, self.done_spec = sp["reward"], sp["done"]
 
     def _obs(self, obs: dict) -> dict:
         t = lambda v, dt: torch.as_tensor(np.asarray(v), dtype=dt, device=self.device)  # noqa: E731
