@@ -100,10 +100,13 @@ def main(argv=None) -> int:
     print("B done", file=sys.stderr, flush=True)
     boxes_a = sum(len(r.steps) for _, r in A)
     boxes_b = sum(len(acts) for _, acts, _ in B)
+    import torch
+
     from agents.boxes import load_box_set
+    from agents.grid import flat_to_rxy
 
     W, L, H = load_box_set("env2r").bin_size
-    same = all([tuple(s.action) for s in r.steps if s.action is not None] == [(x // (W * L), x % (W * L) // L, x % L) for x in acts]
+    same = all([list(s.action) for s in r.steps if s.action is not None] == flat_to_rxy(torch.tensor(acts), W, L).tolist()
                and abs(sum(rw) / (W * L * H) - r.exec_su) < 1e-9 for (_, r), (_, acts, rw) in zip(A, B))
     per_a = sum(t for t, _ in A) / boxes_a
     per_b = sum(t for t, _, _ in B) / boxes_b

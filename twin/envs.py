@@ -37,7 +37,7 @@ import torch
 from dm_env import specs
 
 from agents.boxes import BoxSet, load_box_set
-from agents.grid import GridRules, feasibility_mask, flat_to_rxy
+from agents.grid import GridRules, feasibility_mask, flat_to_rxy, rxy_to_flat
 from twin.episode import FATAL, episode_seeds, episode_sequence, twin_catalogue
 from twin.outcome import Outcome
 
@@ -292,8 +292,7 @@ class GridPolicy:
         b.heightmap[0] = torch.from_numpy(np.asarray(obs["heightmap"], np.int64))
         b.box[0] = torch.from_numpy(np.asarray(obs["box"], np.int64))
         b.mask = torch.from_numpy(np.asarray(obs["action_mask"], bool)).reshape(1, 2, W, L)
-        r, x, y = (int(v) for v in self.policy(b)[0])
-        return r * W * L + x * L + y
+        return int(rxy_to_flat(self.policy(b)[0], W, L))
 
 
 def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, cell=None, **options) -> PlacementEnv:
