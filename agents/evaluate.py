@@ -109,15 +109,21 @@ def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rule
     return EvalResult(su, nbox, comp, time.perf_counter() - t0, steps)
 
 
+def trace_head(box_set: BoxSet, seed: int, rules: GridRules) -> dict:
+    """What every trace line (``--trace``) states of its run: box set, bin, seed and the feasibility rule."""
+    head = {"box_set": box_set.name, "bin": list(box_set.bin_size), "seed": int(seed),
+            "feasibility": rules.feasibility, "rotation": "on" if rules.rotation else "off"}
+    if rules.feasibility == "support":
+        head["support"] = rules.support
+    return head
+
+
 class _Tracer:
     """Collects each episode's boxes and decisions for ``evaluate(trace=...)`` and hands them on in episode order."""
 
     def __init__(self, sink, batch: PackingBatch, seed: int, rules: GridRules):
         self.sink, self.batch = sink, batch
-        self.head = {"box_set": batch.box_set.name, "bin": list(batch.box_set.bin_size), "seed": int(seed),
-                     "feasibility": rules.feasibility, "rotation": "on" if rules.rotation else "off"}
-        if rules.feasibility == "support":
-            self.head["support"] = rules.support
+        self.head = trace_head(batch.box_set, seed, rules)
         self.open: dict[int, dict] = {}
         self.ready: dict[int, dict] = {}
         self.next = 0

@@ -642,12 +642,10 @@ RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "ma
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
     """One episode for `--trace`: the box sequence in cells and each decision (r, x, y, z) as executed, z = the
     perceived level it was set down on (null where the decision was infeasible), with the end and the SU."""
+    from agents.evaluate import trace_head
+
     cells = {s.sku: list(s.cells) for s in setup.twin_set.skus}
-    rules = setup.ruleset.rules
-    head = {"box_set": setup.grid_set.name, "bin": list(setup.grid_set.bin_size), "seed": setup.seed,
-            "feasibility": rules.feasibility, "rotation": "on" if rules.rotation else "off"}
-    if rules.feasibility == "support":
-        head["support"] = rules.support
+    head = trace_head(setup.grid_set, setup.seed, setup.ruleset.rules)
     return {"policy": policy, "episode": r.episode, **head, "su": r.exec_su, "planned_su": r.planned_su, "end": r.end,
             "boxes": [cells[s.sku] for s in r.steps],
             "decisions": [[*s.action, s.support if s.outcome != "infeasible_action" else None]
