@@ -724,7 +724,8 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--calibration: {e}") from None
     why = bin_mismatch(cal, grid_set)
     if why:
-        raise RealSimError(f"--boxes {args.boxes}: {why.replace('a calibration measured', 'a --calibration measured')}")
+        raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
+                           f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on")
 

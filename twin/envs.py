@@ -118,7 +118,8 @@ class PlacementEnv(dm_env.Environment):
         W, L, H = self.grid_set.bin_size
         why = bin_mismatch(self.calibration, self.grid_set)
         if why:
-            raise TwinEnvError(f"box_set {self.grid_set.name!r}: {why}")
+            raise TwinEnvError(f"box_set {self.grid_set.name!r}: {why}; use a box set for that bin (env2r, env2) or a "
+                               f"calibration option measured for this one")
         self.W, self.L, self.H = W, L, H
         self.n_actions = 2 * W * L
         self.bin_volume = W * L * H

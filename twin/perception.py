@@ -141,14 +141,15 @@ def parse_calibration(doc, src: str = "<dict>", path: str | None = None) -> Cali
 
 
 def bin_mismatch(calibration: Calibration, box_set) -> str | None:
-    """Why `calibration` cannot read `box_set`'s bin (an agents.boxes.BoxSet), or None when the inner sizes agree."""
+    """Why `calibration` cannot read `box_set`'s bin (an agents.boxes.BoxSet), or None when the inner sizes agree;
+    the caller adds the fix in its own terms (a flag, an option)."""
     cal_bin = tuple(float(v) for v in calibration.bin_mm)
     box_bin = tuple(float(n * box_set.cell_mm) for n in box_set.bin_size)
     if cal_bin == box_bin:
         return None
     mm = lambda b: " x ".join(f"{v:g}" for v in b)  # noqa: E731
     return (f"its bin is {mm(box_bin)} mm, the cell's calibration ({calibration.path or 'default'}) is for a "
-            f"{mm(cal_bin)} mm bin; use a box set for that bin (env2r, env2) or a calibration measured for this one")
+            f"{mm(cal_bin)} mm bin")
 
 
 def load_calibration(path: str | Path | None = None) -> Calibration:
