@@ -78,6 +78,15 @@ class StepInfo:
     detail: str = ""
 
 
+def _options(cls, options: dict):
+    """`cls(**options)` for an options dataclass; TwinEnvError naming the valid fields for an unknown one."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(options) - names)
+    if bad:
+        raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
+    return cls(**options)
+
+
 def _rules(rules, rotation) -> GridRules:
     if isinstance(rules, GridRules):
         return rules if rotation is None else dataclasses.replace(rules, rotation=bool(rotation))
@@ -299,17 +308,11 @@ class GridPolicy:
 def make_placement_env(box_set: str | BoxSet = "env2r", seed: int = 0, cell=None, **options) -> PlacementEnv:
     """The placement-level twin as a dm_env.Environment; options: the fields of PlacementOptions; cell: a
     twin.cell.Cell to pack in instead of the twin (default: twin.cell.TwinCell)."""
-    names = {f.name for f in dataclasses.fields(PlacementOptions)}
-    bad = sorted(set(options) - names)
-    if bad:
-        raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
-    return PlacementEnv(box_set, seed, PlacementOptions(**options), cell=cell)
+    return PlacementEnv(box_set, seed, _options(PlacementOptions, options), cell=cell)
 
 
 # ------------------------------------------------------------------------------------ joint level
 JOINT_EVENTS = ("none", "placed", "dropped", "toppled", "sequence_done")
-PHYSICS_DT = 0.002  # [s] as twin.task.make_environment
-PHYSICS_PER_CONTROL = 5  # physics steps per 10 ms control step (twin.task.CONTROL_DT)
 
 
 @dataclass(frozen=True)
@@ -334,11 +337,10 @@ def _joint_task_class():
 
     from twin.camera import CameraRenderer
     from twin.noise import apply_noise
-    from twin.perception import CameraFailure
-
     from twin.outcome import Tolerance
+    from twin.perception import CameraFailure
     from twin.suction import Suction
-    from twin.task import PackingTask
+    from twin.task import CONTROL_DT, PHYSICS_DT, PackingTask
 
     class _JointTask(PackingTask):
         """PackingTask driven at the servo: action = six joint set-points [rad] and the suction command
@@ -381,7 +383,8 @@ def _joint_task_class():
                 except CameraFailure:
                     return np.full(grid_set.bin_size[:2], -1, np.int64)  # -1: the camera saw too little
 
-            every = o.camera_every * PHYSICS_PER_CONTROL  # composer counts update intervals in physics steps
+            # composer counts update intervals in physics steps
+            every = o.camera_every * round(CONTROL_DT / PHYSICS_DT)
             self._task_observables["depth"] = observable.Generic(noisy_depth, update_interval=every)
             self._task_observables["heightmap"] = observable.Generic(heightmap, update_interval=every)
             g = lambda f: observable.Generic(f)  # noqa: E731
@@ -412,7 +415,6 @@ def _joint_task_class():
             self.current = self.present_box(m, d, self._rng)
             self._station_z = float(d.geom_xpos[h.box_geom[self.current]][2])
             self._lifted = False
-            self.volume = 0
 
         def action_spec(self, physics):
             from dm_env import specs
@@ -467,7 +469,6 @@ def _joint_task_class():
                     self.event, self._end = "toppled", 0.0
                 elif tilt < self.tol.tilt:
                     vol = int(np.prod(self.sequence[s].cells))
-                    self.volume += vol
                     self._reward = vol / (W * L * H) if self.o.normalize_reward else float(vol)
                     self.event = "placed"
                     self.placed.append(s)
@@ -501,13 +502,9 @@ def make_joint_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options):
 
     from twin.noise import NoiseError, load_noise
     from twin.perception import CalibrationError, load_calibration
-    from twin.task import CONTROL_DT
+    from twin.task import CONTROL_DT, PHYSICS_DT
 
-    names = {f.name for f in dataclasses.fields(JointOptions)}
-    bad = sorted(set(options) - names)
-    if bad:
-        raise TwinEnvError(f"unknown option {', '.join(bad)}; choose from {', '.join(sorted(names))}")
-    o = JointOptions(**options)
+    o = _options(JointOptions, options)
     if o.max_boxes < 1 or o.camera_every < 1 or not o.time_limit > 0:
         raise TwinEnvError(f"max_boxes and camera_every must be >= 1 and time_limit > 0, got {o.max_boxes}, "
                            f"{o.camera_every}, {o.time_limit}")
@@ -519,7 +516,5 @@ def make_joint_env(box_set: str | BoxSet = "env2r", seed: int = 0, **options):
     twin_set, index = twin_catalogue(grid_set)
     task = _joint_task_class()(grid_set, twin_set, index, seed, o, noise, cal)
     task.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_DT)
-    if round(CONTROL_DT / PHYSICS_DT) != PHYSICS_PER_CONTROL:
-        raise AssertionError("twin.task.CONTROL_DT changed: update PHYSICS_PER_CONTROL")
     return composer.Environment(task, time_limit=o.time_limit, random_state=np.random.RandomState(seed),
                                 strip_singleton_obs_buffer_dim=True)

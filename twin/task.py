@@ -31,6 +31,7 @@ from twin.props import BOX_CONAFFINITY, BOX_CONTYPE, Arrival, CardboardBox
 from twin.suction import Suction, VacuumSpec
 
 CONTROL_DT = 0.01  # [s] servo set-point period (UR e-series controllers run at 500 Hz; 100 Hz set-points here)
+PHYSICS_DT = 0.002  # [s] MuJoCo step, as assets/cell/cell.xml sets it (composer overrides the MJCF option with this)
 PARK_XY = (0.6, -0.6)  # [m] parking row origin, under the table's free end
 PARK_Z = -0.5  # [m]
 
@@ -268,7 +269,7 @@ class GraspSensing:
 def make_environment(box_set: str = "env2r", seed: int = 0, **task_kwargs) -> composer.Environment:
     """A composer Environment over PackingTask (action = the six joint set-points, [rad])."""
     task = PackingTask(box_set, **task_kwargs)
-    task.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=0.002)
+    task.set_timesteps(control_timestep=CONTROL_DT, physics_timestep=PHYSICS_DT)
     return composer.Environment(task, random_state=np.random.RandomState(seed), strip_singleton_obs_buffer_dim=True)
 
 
