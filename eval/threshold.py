@@ -19,13 +19,12 @@ import time
 from pathlib import Path
 
 
-def _su(path: str, env: str, rules, mode: str, threshold: float, episodes: int, seed: int, rules_name: str) -> list[float]:
-    from agents.boxes import load_box_set
-    from agents.policy import evaluate, make_policy
+def _su(agent, bs, rules, mode: str, threshold: float, episodes: int, seed: int) -> list[float]:
+    """Per-episode volume SU of a loaded agent (agents.learned.LearnedAgent) blocking by `mode` at `threshold`."""
+    from agents.evaluate import evaluate
 
-    bs = load_box_set(env)
-    pol = make_policy("h2rl", bs, checkpoint=path, mask_mode=mode, feas_threshold=threshold, rules=rules_name)
-    return evaluate(pol, bs, episodes, seed=seed, rules=rules).su
+    agent.mask_mode, agent.feas_threshold = mode, threshold
+    return evaluate(agent, bs, episodes, seed=seed, rules=rules).su
 
 
 def main(argv=None) -> int:
@@ -53,16 +52,21 @@ def main(argv=None) -> int:
         p.error(f"--run: no checkpoint at {', '.join(missing)}")
     if a.select_seed == a.seed:
         p.error("--select-seed and --seed must differ: nothing is chosen on the reporting seed")
+    from agents.boxes import load_box_set
+    from agents.policy import make_policy
+
     rs = get_ruleset(a.rules)
+    bs = load_box_set(a.env)
     t0 = time.perf_counter()
+    agents = [make_policy("h2rl", bs, checkpoint=r, rules=a.rules) for r in runs]  # loaded once, re-read per mask
     select = {}
     for t in a.thresholds:
-        per = [_su(r, a.env, rs.rules, "predicted", t, a.select_episodes, a.select_seed, a.rules) for r in runs]
+        per = [_su(ag, bs, rs.rules, "predicted", t, a.select_episodes, a.select_seed) for ag in agents]
         select[t] = [sum(s) / len(s) for s in per]
         print(f"threshold {t}: {', '.join(f'{100 * v:.2f}' for v in select[t])} % (select seed)", file=sys.stderr, flush=True)
     chosen = max(a.thresholds, key=lambda t: (sum(select[t]) / len(runs), -t))
     rows = {"env": ("env", 0.5), "predicted@0.5": ("predicted", 0.5), f"predicted@{chosen}": ("predicted", chosen)}
-    per_seed = {k: [_su(r, a.env, rs.rules, m, t, a.episodes, a.seed, a.rules) for r in runs] for k, (m, t) in rows.items()}
+    per_seed = {k: [_su(ag, bs, rs.rules, m, t, a.episodes, a.seed) for ag in agents] for k, (m, t) in rows.items()}
     report = {k: seed_interval(v).as_dict() for k, v in per_seed.items()}
     diff = difference_interval(per_seed[f"predicted@{chosen}"], per_seed["env"]).as_dict()
     out = {"command": "python -m eval.threshold " + " ".join(argv if argv is not None else sys.argv[1:]),

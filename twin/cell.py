@@ -145,9 +145,9 @@ class ReplayCell:
                 frames[int(step)] = (int(ep), mm.astype(np.float32) / 1000.0)
         if not frames:
             raise ReplayError(f"{rrd_path}: no /{policy}/camera/depth frames; record the run with --rrd")
-        self._frames = [frames[k] for k in sorted(frames)]  # in step order, episodes in order
-        self._by_episode: dict[int, list[np.ndarray]] = {}
-        for ep, d in self._frames:
+        self._by_episode: dict[int, list[np.ndarray]] = {}  # each episode's frames in step order
+        for k in sorted(frames):
+            ep, d = frames[k]
             self._by_episode.setdefault(ep, []).append(d)
         self._skus = {s.sku: s for s in box_set.skus}
 
