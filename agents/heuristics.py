@@ -154,14 +154,17 @@ def heightmap_min(heightmaps, boxes, bin_height, support=0.9, mask=None):
     return _lexi_argmin(score, mask)
 
 
+RULES = ("heuristic", "noisy-heuristic", "dblf", "hm-min")  # the names rule_policy builds
+
+
 def rule_policy(name: str, seed: int = 0, reading=None):
     """Batch policy ``policy(batch: agents.engine.PackingBatch) -> actions [B, 3]`` of rule ``name`` (heuristic,
     noisy-heuristic, dblf, hm-min) under ``reading`` (agents.rulesets.HeuristicReading); ``seed`` seeds the noise."""
     from agents.rulesets import HeuristicReading
 
     reading = reading if reading is not None else HeuristicReading()
-    if name not in ("heuristic", "noisy-heuristic", "dblf", "hm-min"):
-        raise ValueError(f"unknown rule {name!r}: choose one of heuristic, noisy-heuristic, dblf, hm-min")
+    if name not in RULES:
+        raise ValueError(f"unknown rule {name!r}: choose one of {', '.join(RULES)}")
     gen = torch.Generator(device="cpu").manual_seed(int(seed) + 7919)
 
     def run(b) -> torch.Tensor:

@@ -13,7 +13,7 @@ from agents.evaluate import EvalResult, Policy, evaluate
 from agents.grid import GridRules
 from agents.rulesets import RULESETS, HeuristicReading, RuleSet, get_ruleset
 
-RULE_POLICIES = ("heuristic", "noisy-heuristic", "dblf", "hm-min")
+RULE_POLICIES = H.RULES
 LEARNED_POLICIES = ("h2rl", "ppo")
 POLICIES = RULE_POLICIES + LEARNED_POLICIES
 __all__ = ["RULE_POLICIES", "LEARNED_POLICIES", "POLICIES", "make_policy", "EvalResult", "Policy", "evaluate",
