@@ -139,8 +139,6 @@ def parse_args(argv=None) -> Args:
         p.error(f"--init {args.init}: no such checkpoint file")
     if args.init and args.resume:
         p.error("--init and --resume exclude each other: --resume continues a run, --init starts one")
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        p.error("--device cuda given but no CUDA device is visible; use --device cpu")
     if args.backend not in ("direct", "process", "ray"):
         p.error(f"--backend {args.backend}: use direct, process or ray")
     if args.backend == "ray":
@@ -404,6 +402,18 @@ def make_loss(actor, critic, args: Args):
     )
 
 
+# the nets of checkpoints written before these fields were stored
+NET_DEFAULTS = {"width": 32, "hidden": 128, "features": "base", "arch": "unet"}
+
+
+def _net_flags(nets: dict, args: Args, keys: tuple) -> tuple[dict, str]:
+    """A checkpoint's net settings `keys` (from its agents.nets.net_config) and the flags that would make this run's
+    nets the same ('' when they are)."""
+    cfg = {**NET_DEFAULTS, **nets["critic"], **nets.get("actor", {})}
+    cfg = {k: cfg[k] for k in keys}
+    return cfg, ", ".join(f"--{k} {v}" for k, v in cfg.items() if v != getattr(args, k))
+
+
 # ---------------------------------------------------------------- main loop
 def train(args: Args, env_factory=None) -> dict:
     """Train as `args` says. env_factory: `env_factory(seed) -> EnvBase` with the grid env's keys and specs, batch
@@ -441,14 +451,12 @@ def train(args: Args, env_factory=None) -> dict:
         init = load_checkpoint(args.init, args.env)
         if init.get("actor") is None:
             raise CheckpointError(f"--init {args.init} is a {init['kind']} checkpoint without an actor; pass a ppo or student one")
-        cfg = {"width": 32, "hidden": 128, "features": "base", "arch": "unet", **init["nets"]["critic"], **init["nets"].get("actor", {})}
-        ours = {"width": args.width, "hidden": args.hidden, "features": args.features, "arch": args.arch}
-        diff = ", ".join(f"--{k} {cfg[k]}" for k in ours if cfg.get(k) != ours[k])
-        if diff:
-            raise CheckpointError(f"--init {args.init} has nets {ours | {k: cfg.get(k) for k in ours}}; pass {diff}")
+        cfg, flags = _net_flags(init["nets"], args, ("width", "hidden", "features", "arch"))
+        if flags:
+            raise CheckpointError(f"--init {args.init} has nets {cfg}; pass {flags}")
         actor_net.load_state_dict(init["actor"])
         critic_net.load_state_dict(init["critic"])
-    if not args.resume and args.algo == "student" and not args.init:
+    elif args.algo == "student":
         teacher = load_checkpoint(args.teacher, args.env)
         t_rules = {"default": "literal"}.get(teacher.get("rules", "default"), teacher.get("rules", "default"))
         if t_rules != {"default": "literal"}.get(args.rules, args.rules):
@@ -458,11 +466,10 @@ def train(args: Args, env_factory=None) -> dict:
         if t_rot != args.rotation:
             raise CheckpointError(f"--teacher {args.teacher} was trained with --rotation {t_rot}, this student with "
                                   f"--rotation {args.rotation}; train a teacher with the same --rotation")
-        t_cfg = {"width": 32, "hidden": 128, "features": "base", **teacher["nets"]["critic"]}
-        ours = {"width": args.width, "hidden": args.hidden, "features": args.features}
-        if t_cfg != ours:
-            diff = ", ".join(f"--{k} {t_cfg[k]}" for k in ours if t_cfg[k] != ours[k])
-            raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {diff}")
+        t_cfg, flags = _net_flags(teacher["nets"], args, ("width", "hidden", "features"))
+        if flags:
+            ours = {k: getattr(args, k) for k in t_cfg}
+            raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {flags}")
         critic_net.load_state_dict(teacher["critic"])  # the student's critic starts as the teacher's; it keeps training
 
     probe_env = make_env(args.env, grid_rules(args), 1, args.seed, "cpu")
