@@ -40,7 +40,7 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
             search_width: int = 16, search_children: int = 512) -> dict:
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
-    from agents.learned import LearnedAgent
+    from agents.learned import LearnedAgent, agent_env
     from agents.policy import evaluate, get_ruleset, make_policy
     from agents.train import load_checkpoint
 
@@ -51,7 +51,7 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     for label, paths in runs.items():
         seeds = []
         for p in paths:
-            ck = load_checkpoint(_checkpoint(p), env)
+            ck = load_checkpoint(_checkpoint(p), agent_env(bs))  # env2r: the Env-2 agents
             trained = ck["args"].get("rotation", "on")
             if trained != doc["rotation"]:
                 raise ValueError(f"--run {label}: {p} was trained with --rotation {trained}; evaluate it with "

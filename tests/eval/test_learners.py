@@ -1,4 +1,6 @@
 """eval.learners' claims and eval.report's page: verdicts from intervals, steps-to-target from curves."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -40,3 +42,11 @@ def test_claim_b_reads_steps_to_95_percent_of_ppo_final():
 
 def test_docs_results_page_is_what_the_json_gives():
     assert report.main(["--check"]) == 0, "docs/learning-results.md is stale: run python -m eval.report"
+
+
+def test_env2r_evaluates_the_env2_agents():
+    """The physical catalogue packs Env-2 sizes in Env-2's bin: its learned rows load Env-2 checkpoints."""
+    doc = learners.measure("env2r", "paper", {"H2RL": [Path("agents/checkpoints/env2-paper_student.pt")]},
+                           episodes=3, seed=0, search_episodes=0, classic=())
+    row = doc["learned"]["H2RL"][0]
+    assert doc["env"] == "env2r" and len(row["env"]["su"]) == 3 and all(0.2 < v <= 1 for v in row["env"]["su"])
