@@ -28,6 +28,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -82,6 +83,8 @@ class Args:
     device: str = "cpu"  # cpu | cuda
     backend: str = "direct"  # TorchRL Collector backend: direct | process | ray
     num_collectors: int = 1  # worker processes (process) or Ray actors (ray)
+    ray_address: str = "local"  # ray: "local" (a private instance on this machine) or host:port of a running cluster's head
+    collector_cpus: float = 1.0  # ray: CPUs each collector actor asks for (fractions allowed), checked before the run
     eval_every: int = 10  # iterations between greedy evaluations (0: never)
     eval_episodes: int = 128
     eval_seed: int = 10_000
@@ -142,10 +145,19 @@ def parse_args(argv=None) -> Args:
     if args.backend not in ("direct", "process", "ray"):
         p.error(f"--backend {args.backend}: use direct, process or ray")
     if args.backend == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
             p.error("--backend ray needs Ray: pip install -e .[ray]")
+        if args.device.startswith("cuda"):
+            p.error("--backend ray collects on CPU actors here; train with --device cuda on --backend direct")
+    if not args.collector_cpus > 0:
+        p.error(f"--collector-cpus {args.collector_cpus}: give a positive number of CPUs per actor (fractions allowed)")
+    if args.num_collectors < 1:
+        p.error(f"--num-collectors {args.num_collectors}: give at least 1")
+    stray = sorted(f for f in ("--ray-address", "--collector-cpus") if f in given)
+    if args.backend != "ray" and stray:
+        p.error(f"{' '.join(stray)} only apply to --backend ray; add --backend ray or drop them")
     from agents.nets import ARCHS, FEATURES
 
     if args.features not in FEATURES:
@@ -507,12 +519,24 @@ def train(args: Args, env_factory=None) -> dict:
         collector = Collector(env_fn(), policy, **ckw)
     else:
         if args.backend == "ray":  # RayCollector forwards per-worker options through collector_kwargs
+            from agents import ray_backend
+
+            cluster = ray_backend.connect(args.ray_address, args.num_collectors, args.collector_cpus)
+            print(f"agents.train: Ray at {cluster['address']}: {cluster['nodes']} node(s), {cluster['cpus']:g} CPUs; "
+                  f"{args.num_collectors} collector actor(s) x {args.collector_cpus:g} CPU", file=sys.stderr)
             inner = {k: ckw.pop(k) for k in ("auto_register_policy_transforms", "trust_policy") if k in ckw}
             ckw["collector_kwargs"] = inner
+            ckw["remote_configs"] = ray_backend.remote_options(args.collector_cpus)
             # RayCollector (torchrl 0.14.1) reads total_frames=-1 literally and yields nothing: give it the rest
             ckw["total_frames"] = max(args.total_steps - state["step"], frames_per_batch)
         collector = Collector(env_fn, policy, backend=args.backend, num_collectors=args.num_collectors, sync=True, **ckw)
         collector.set_seed(env_seed)
+    if args.backend == "ray" and actor is not None:
+        warnings.filterwarnings("ignore", message="RayCollector iteration started before weight synchronization")
+        push = ray_backend.WeightPush(collector, policy)  # verified on every actor, instead of the Gloo sync
+        push()  # the actors start from the learner's weights (a resumed or --init run's included)
+    else:
+        push = collector.update_policy_weights_
 
     exp = "logs"
     if resumed is not None:
@@ -552,7 +576,7 @@ def train(args: Args, env_factory=None) -> dict:
         batches = iter(collector if state["step"] < args.total_steps else ())
         while True:
             t0 = time.perf_counter()
-            data = next(batches, None)
+            data = _next_batch(batches, args.backend, save)
             if data is None:
                 break
             data = data.to(args.device)
@@ -607,7 +631,9 @@ def train(args: Args, env_factory=None) -> dict:
                          "feas_precision": "feasibility/precision_infeasible", "feas_recall": "feasibility/recall_infeasible",
                          "explained_variance": "critic/explained_variance"}
                 metrics.update({names[key]: val / k for key, val in sums.items()})
-                collector.update_policy_weights_()
+                checked = push()
+                if args.backend == "ray":
+                    metrics["ray/actors_verified"] = checked
             stage["update"] = time.perf_counter() - t0 - stage["advantage"]
 
             now = time.perf_counter()
@@ -643,6 +669,10 @@ def train(args: Args, env_factory=None) -> dict:
                 break
     finally:
         collector.shutdown()
+        if args.backend == "ray":
+            import ray
+
+            ray.shutdown()  # the driver leaves the cluster; a private local instance ends
         if bar is not None:
             bar.close()
         for s, h in old.items():
@@ -658,10 +688,29 @@ def main(argv=None, env_factory=None):
     return run_main(args, env_factory)
 
 
+def _next_batch(batches, backend: str, save):
+    """The next collected batch; with Ray, an actor's failure becomes RayBackendError with its own message,
+    after a checkpoint of the iterations done."""
+    if backend != "ray":
+        return next(batches, None)
+    import ray
+
+    from agents.ray_backend import RayBackendError, actor_message
+
+    try:
+        return next(batches, None)
+    except ray.exceptions.RayError as err:
+        save()
+        raise RayBackendError(f"collection: a collector actor failed: {actor_message(err)}; "
+                              "the checkpoint holds the iterations done, continue with --resume") from None
+
+
 def run_main(args: Args, env_factory=None):
+    from agents.ray_backend import RayBackendError
+
     try:
         state = train(args, env_factory=env_factory)
-    except CheckpointError as e:
+    except (CheckpointError, RayBackendError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     print(json.dumps({"run_dir": args.run_dir, **state}))

@@ -1,0 +1,167 @@
+"""agents.train --backend ray: a two-node Ray cluster on loopback only, weights verified after every push,
+a checkpoint and a resume, and a one-line refusal when the cluster has too few CPUs.
+
+The cluster runs inside its own network and PID namespaces (`unshare`): only loopback exists there, so no
+traffic leaves the machine, and every Ray process ends with the namespace. CI sets BOXTWIN_REQUIRE_RAY=1,
+so a missing Ray or `unshare` fails there instead of skipping.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+
+REQUIRED = os.environ.get("BOXTWIN_REQUIRE_RAY") == "1"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _need(ok: bool, why: str):
+    if not ok:
+        if REQUIRED:
+            pytest.fail(f"{why} (BOXTWIN_REQUIRE_RAY=1)")
+        pytest.skip(why)
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        ray = None
+    _need(ray is not None, "Ray is not installed: pip install -e .[ray]")
+    return ray
+
+
+def _namespace_ok() -> bool:
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return False
+    r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", "true"], capture_output=True)
+    return r.returncode == 0
+
+
+# ------------------------------------------------------------------ the weight push against fake actors
+class _Remote:
+    def __init__(self, fn):
+        self.fn = fn
+
+    def remote(self, *a, **k):
+        return self.fn(*a, **k)
+
+
+class _Actor:
+    """Stands in for a RayCollector actor: applies (or, stale, ignores) pushed weights; optionally fails."""
+
+    def __init__(self, policy, stale=False, fail=None):
+        self.policy, self.stale, self.fail = policy, stale, fail
+        self.update_policy_weights_ = _Remote(self._update)
+        self.get_distant_attr = _Remote(lambda attr: getattr(self, attr))
+
+    def _update(self, policy_weights):
+        if self.fail:
+            raise self.fail
+        if not self.stale:
+            policy_weights.to_module(self.policy)
+
+
+class _Collector:
+    def __init__(self, actors):
+        self.remote_collectors = actors
+
+
+@pytest.fixture
+def fake_ray(monkeypatch):
+    ray = _ray()
+    monkeypatch.setattr(ray, "put", lambda x: x)
+    monkeypatch.setattr(ray, "get", lambda xs: list(xs))
+    return ray
+
+
+def _net(seed):
+    torch.manual_seed(seed)
+    return torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3).to(memory_format=torch.channels_last), torch.nn.Linear(4, 2))
+
+
+def test_push_sends_channels_last_weights_and_checks_every_actor(fake_ray):
+    from agents.ray_backend import WeightPush
+
+    learner, a, b = _net(0), _net(1), _net(2)
+    push = WeightPush(_Collector([_Actor(a), _Actor(b)]), learner)
+    assert push() == 2 and push.pushes == 1
+    for actor in (a, b):
+        assert all(torch.equal(x, y) for x, y in zip(actor.state_dict().values(), learner.state_dict().values()))
+
+
+def test_push_refuses_an_actor_that_kept_old_weights(fake_ray):
+    from agents.ray_backend import RayBackendError, WeightPush
+
+    push = WeightPush(_Collector([_Actor(_net(1)), _Actor(_net(2), stale=True)]), _net(0))
+    with pytest.raises(RayBackendError, match=r"actor 1 holds other weights than the learner \(4 of 4 tensors differ"):
+        push()
+
+
+def test_push_surfaces_the_actors_own_error(fake_ray, monkeypatch):
+    from agents.ray_backend import RayBackendError, WeightPush
+
+    err = fake_ray.exceptions.RayError("Traceback (most recent call last):\n  ...\nValueError: bad shape [3, 4]")
+
+    def get(xs):
+        raise err
+
+    push = WeightPush(_Collector([_Actor(_net(1))]), _net(0))
+    monkeypatch.setattr(fake_ray, "get", get)
+    with pytest.raises(RayBackendError, match=r"weight push 1: a collector actor failed: ValueError: bad shape \[3, 4\]$"):
+        push()
+
+
+def test_ray_flags_need_the_ray_backend(capsys):
+    from agents import train
+
+    with pytest.raises(SystemExit) as e:
+        train.parse_args(["ppo", "--ray-address", "127.0.0.1:1"])
+    assert e.value.code == 2 and "only apply to --backend ray" in capsys.readouterr().err
+    _ray()
+    with pytest.raises(SystemExit) as e:
+        train.parse_args(["ppo", "--backend", "ray", "--collector-cpus", "0"])
+    assert e.value.code == 2 and "--collector-cpus 0" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ a real two-node cluster
+def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_actors(tmp_path):
+    _ray()
+    _need(_namespace_ok(), "cannot make a network namespace (`unshare --net --pid --fork --mount-proc`)")
+    run = tmp_path / "run"
+    train = (f"{sys.executable} -m agents.train ppo --env env1 --num-envs 4 --rollout-len 8 --minibatch 32 --epochs 1 "
+             f"--eval-every 0 --ckpt-every 1 --threads 1 --no-progress --backend ray --ray-address 127.0.0.1:6390 "
+             f"--run-dir {run}")
+    script = textwrap.dedent(f"""\
+        set -u
+        ip link set lo up
+        export RAY_USAGE_STATS_ENABLED=0
+        ray start --head --num-cpus 1 --port 6390 --node-ip-address 127.0.0.1 --include-dashboard=false --disable-usage-stats > {tmp_path}/head.log 2>&1 || exit 90
+        ray start --address 127.0.0.1:6390 --num-cpus 1 --node-ip-address 127.0.0.1 --disable-usage-stats > {tmp_path}/node.log 2>&1 || exit 91
+        {train} --num-collectors 2 --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc
+        {train} --num-collectors 2 --total-steps 192 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
+        {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc
+        """)
+    r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", "bash", "-c", script], cwd=ROOT,
+                       capture_output=True, text=True, timeout=420)
+    assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
+    rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many")}
+    assert rc["first"] == 0, (tmp_path / "first.err").read_text()[-2000:]
+    assert "2 node(s), 2 CPUs; 2 collector actor(s) x 1 CPU" in (tmp_path / "first.err").read_text()
+    assert json.loads((tmp_path / "first.out").read_text().splitlines()[-1])["step"] == 128  # 2 iterations x 64 frames
+    assert rc["resume"] == 0, (tmp_path / "resume.err").read_text()[-2000:]
+    assert json.loads((tmp_path / "resume.out").read_text().splitlines()[-1])["step"] == 192
+    verified = [line.split(",") for line in (run / "logs" / "scalars" / "ray" / "actors_verified.csv").read_text().split()]
+    assert [(int(float(s)), float(v)) for s, v in verified] == [(64, 2.0), (128, 2.0), (192, 2.0)]
+    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert ck["step"] == 192 and ck["args"]["backend"] == "ray"
+    err = (tmp_path / "many.err").read_text().strip().splitlines()
+    assert rc["many"] == 2 and err[-1] == (
+        "error: --num-collectors 3 x --collector-cpus 1 needs 3 CPUs; the cluster at 127.0.0.1:6390 has 2 on 2 node(s): "
+        "lower them or add nodes")
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 192  # the refused run changed nothing
