@@ -157,7 +157,7 @@ def parse_args(argv=None) -> Args:
         p.error(f"--num-collectors {args.num_collectors}: give at least 1")
     stray = sorted(f for f in ("--ray-address", "--collector-cpus") if f in given)
     if args.backend != "ray" and stray:
-        p.error(f"{' '.join(stray)} only apply to --backend ray; add --backend ray or drop them")
+        p.error(f"{' '.join(stray)}: only for --backend ray; add --backend ray or drop the flag")
     from agents.nets import ARCHS, FEATURES
 
     if args.features not in FEATURES:

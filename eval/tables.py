@@ -50,7 +50,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
     from agents.buffer import evaluate_buffer
     from agents.policy import evaluate, get_ruleset, make_policy
 
-    res = {"episodes": episodes, "seed": seed, "rulesets": {}, "missing": [], "cards": {}}
+    res = {"episodes": episodes, "seed": seed, "envs": list(envs), "rulesets": {}, "missing": [], "cards": {}}
     for rsn in rulesets:
         rs = get_ruleset(rsn)
         out = res["rulesets"][rsn] = {"note": rs.note, "su_metric": rs.su_metric, "table1": {}, "table2": {}, "borrowed": []}
@@ -142,6 +142,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", action="store_true", help="print the raw numbers as JSON instead of markdown")
     p.add_argument("--out", type=output_path, default=None, help="also write the markdown to this file (atomically)")
+    p.add_argument("--save", type=output_path, default=None,
+                   help="also write the raw numbers as JSON (atomically; eval.report renders docs/results/tables.json)")
     a = p.parse_args(argv)
     if a.episodes < 2:
         p.error(f"--episodes {a.episodes}: need at least 2 for a standard error (the tables use >= 100)")
@@ -170,10 +172,13 @@ def main(argv=None):
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)
     md = markdown(res)
-    if a.out:
-        from agents.atomic import atomic_write_text
+    from agents.atomic import atomic_write_text
 
+    if a.out:
         atomic_write_text(a.out, md)
+    if a.save:
+        res["command"] = "python -m eval.tables " + " ".join(sys.argv[1:] if argv is None else argv)
+        atomic_write_text(a.save, json.dumps(res, indent=1) + "\n")
     print(json.dumps(res, indent=1, default=str) if a.json else md, end="" if not a.json else "\n")
 
 

@@ -122,7 +122,7 @@ def test_ray_flags_need_the_ray_backend(capsys):
 
     with pytest.raises(SystemExit) as e:
         train.parse_args(["ppo", "--ray-address", "127.0.0.1:1"])
-    assert e.value.code == 2 and "only apply to --backend ray" in capsys.readouterr().err
+    assert e.value.code == 2 and "only for --backend ray" in capsys.readouterr().err
     _ray()
     with pytest.raises(SystemExit) as e:
         train.parse_args(["ppo", "--backend", "ray", "--collector-cpus", "0"])
