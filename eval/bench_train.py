@@ -81,7 +81,8 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
+def main(argv=None, command: str | None = None) -> int:
+    """command: what the JSON records as the command (default: this module's own command line)."""
     p = argparse.ArgumentParser(prog="python -m eval.bench_train", description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="+", default=["env1", "env2"])
     p.add_argument("--rules", default="paper", help="rule set the runs train under (default: paper)")
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
             subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], capture_output=True,
                            cwd=Path(__file__).resolve().parent)
     if args.json:
-        cmd = "python -m eval.bench_train " + shlex.join(sys.argv[1:] if argv is None else argv)
+        cmd = command or "python -m eval.bench_train " + shlex.join(sys.argv[1:] if argv is None else argv)
         atomic_json({"command": cmd, "cores": os.cpu_count(), "iterations": args.iterations, "load_before": load_before,
                      "rows": rows}, args.json)
     return 0

@@ -85,6 +85,12 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += ["## Training throughput", "", f"`{doc.get('command', 'python -m eval.bench_train')}`", "",
                 bench_train.markdown(doc)]
+    f = results / "bench_ray.json"
+    if f.is_file():
+        doc = _load(f)
+        out += ["## Training on a Ray cluster", "", f"`{doc['command']}`", "",
+                "Two Ray nodes on this machine (half of its cores each, loopback only) against one process; "
+                "speed-up: Ray against direct.", "", bench_train.markdown(doc)]
     f = results / "bench_workers.json"
     if f.is_file():
         doc = _load(f)
@@ -117,6 +123,12 @@ def render(results: Path = RESULTS) -> str:
         out += ["## Tables I and II: the shipped agents", "", f"`{doc['command']}`", "",
                 "One agent per cell, the one the main job loads (`agents/checkpoints/`); the learned rows across three "
                 "training seeds, with intervals, are in the sections below.", "", tables.markdown(doc)]
+    for f in sorted(results.glob("real_sim_*.json")):
+        from eval.episodes import format_table
+
+        doc = _load(f)
+        out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
+                "```", format_table(doc), "```", ""]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
