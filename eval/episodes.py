@@ -684,6 +684,11 @@ def git_commit() -> str:
 
 
 # ---------------------------------------------------------------------------- CLI
+def worker_env() -> dict:
+    """What a Ray worker must see before it imports MuJoCo: this process's rendering backend."""
+    return {"MUJOCO_GL": os.environ["MUJOCO_GL"]}
+
+
 def make_setup(args) -> Setup:
     """Validate the arguments that every run shares; RealSimError (one line) on a bad one."""
     from twin.noise import NoiseError, load_noise
@@ -691,6 +696,13 @@ def make_setup(args) -> Setup:
 
     if args.episodes < 1:
         raise RealSimError(f"--episodes must be >= 1, got {args.episodes}")
+    if getattr(args, "ray_address", None):
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise RealSimError("--ray-address needs Ray: pip install -e .[ray]")
+        if args.workers is not None:
+            raise RealSimError("--workers and --ray-address exclude each other: the cluster's CPUs set how many episodes run at once")
     if args.workers is None:
         from eval.parallel import default_workers
 

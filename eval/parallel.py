@@ -1,10 +1,11 @@
-"""Independent jobs in worker processes, results in submission order.
+"""Independent jobs in worker processes or as Ray tasks on a cluster, results in submission order.
 
 Each job runs in a fresh ``spawn`` process (no state forked from the parent: torch's thread pools, MuJoCo's GL
-contexts), with one torch thread, so a worker's numbers do not depend on how many run beside it.
+contexts), or in a Ray worker, with one torch thread, so a job's numbers do not depend on how many run beside it.
 """
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import os
 from collections import deque
@@ -50,3 +51,54 @@ def ordered_map(fn: Callable, jobs: Iterable, workers: int) -> Iterator:
 
 
 _END = object()
+
+
+def _task(target: str, env: dict, job):
+    """A Ray task: the environment first (MUJOCO_GL before MuJoCo loads), one torch thread, then module:function."""
+    os.environ.update(env)
+    import torch
+
+    torch.set_num_threads(1)
+    module, name = target.split(":")
+    return getattr(importlib.import_module(module), name)(job)
+
+
+def ray_map(fn: Callable, jobs: Iterable, address: str, cpus_per_job: float = 1.0, env: dict | None = None) -> Iterator:
+    """``fn(job)`` for every job as a Ray task on the cluster at ``address`` (agents.ray_backend.connect: "local" is a
+    private instance), yielded in the jobs' order.
+
+    fn must be a module-level function (it is imported by name in the worker); env: environment variables set in
+    the worker before that import. At most twice as many tasks as the cluster has slots are in flight; a task's
+    exception is raised here as RayBackendError with its own message, and the tasks not yet done are cancelled."""
+    import ray
+
+    from agents.ray_backend import RayBackendError, actor_message, connect
+
+    info = connect(address, 1, cpus_per_job)
+    slots = max(1, int(info["cpus"] // cpus_per_job))
+    task = ray.remote(_task).options(num_cpus=cpus_per_job, max_retries=0)
+    target = f"{fn.__module__}:{fn.__qualname__}"
+    it = iter(jobs)
+    pending = deque()
+    try:
+        pending.extend(task.remote(target, env or {}, j) for _, j in zip(range(2 * slots), it))
+        while pending:
+            try:
+                result = ray.get(pending.popleft())
+            except ray.exceptions.RayError as err:
+                raise RayBackendError(f"a Ray task failed: {actor_message(err)}") from None
+            j = next(it, _END)
+            if j is not _END:
+                pending.append(task.remote(target, env or {}, j))
+            yield result
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        ray.shutdown()
+
+
+def job_stream(fn: Callable, jobs: Iterable, workers: int, ray_address: str | None = None, env: dict | None = None) -> Iterator:
+    """``fn(job)`` in job order: as Ray tasks where ``ray_address`` is given, else in ``workers`` processes."""
+    if ray_address:
+        return ray_map(fn, jobs, ray_address, env=env)
+    return ordered_map(fn, jobs, workers)

@@ -33,13 +33,14 @@ import sys
 from dataclasses import asdict
 
 from agents.atomic import atomic_json
+from agents.ray_backend import RayBackendError
 from agents.cli import Parser, device, on_off, output_dir, output_path, seed
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
 from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            blueprint, build_policy, episode_from_dict, episode_job, episode_sequence, format_table,
                            get_ruleset, git_commit, grid_episode, grid_reference, kinematic_chain, load_partial, make_setup,
-                           resolve_policies, run_episode, summarise, trace_line, twin_catalogue)
+                           resolve_policies, run_episode, summarise, trace_line, twin_catalogue, worker_env)
 
 # the command line is this module's own; the rest is eval.episodes', named here for callers of eval.real_sim
 __all__ = ["build_parser", "main", "run", "COLUMNS", "DEFAULT_EPISODES", "DEFAULT_MAX_BOXES", "DEFAULT_POLICIES", "DEFAULT_RRD",
@@ -82,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None,
                    help="episodes run at once in worker processes (default: one per core; 1: in this process); the "
                         "numbers, the recording and --json are the same for any count")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="run the episodes as Ray tasks instead: 'local' (a private Ray on this machine) or host:port "
+                        "of a running cluster's head; the numbers are the same as with --workers 1")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -90,7 +94,7 @@ def run(args) -> dict:
     """Run every policy; returns the JSON document (also written to --json)."""
     from tqdm import tqdm
 
-    from eval.parallel import ordered_map
+    from eval.parallel import job_stream
 
     setup = make_setup(args)
     rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
@@ -110,6 +114,7 @@ def run(args) -> dict:
     todo = [(n, e) for n in runnable for e in range(len(results[n]), args.episodes)]
     workers = min(args.workers, len(todo)) if todo else 1
     doc["workers"] = workers
+    doc["ray_address"] = args.ray_address
     recorder = Recorder(rrd, args.spawn)
     recorder.layout(runnable)
 
@@ -130,9 +135,10 @@ def run(args) -> dict:
             for n in runnable:
                 if len(results[n]) == args.episodes:
                     finish(n)  # all resumed
-            if workers > 1:
+            if workers > 1 or args.ray_address:
                 ckpt = {n: args.checkpoint if n in LEARNED_POLICIES else None for n in runnable}
-                stream = ordered_map(episode_job, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers)
+                stream = job_stream(episode_job, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers,
+                                    args.ray_address, env=worker_env())
             else:
                 stream = map(in_process, todo)
             for (n, e), (res, tape) in zip(todo, stream):
@@ -173,7 +179,7 @@ def main(argv=None) -> int:
             return real_sweep.main_from_args(args)
         args.episodes = DEFAULT_EPISODES if args.episodes is None else args.episodes
         doc = run(args)
-    except RealSimError as e:
+    except (RealSimError, RayBackendError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"eval.real_sim: {doc['boxes']}, rules {doc['rules']} (support {doc['support']}), noise {doc['noise']}, "

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.parallel import ordered_map
+from eval.parallel import job_stream
 from agents.atomic import atomic_json
 from agents.policy import LEARNED_POLICIES
-from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, resolve_policies,
+from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, resolve_policies, worker_env,
                            summarise)
 
 KINDS = ("noise", "calibration")
@@ -81,7 +81,7 @@ def sweep(args) -> dict:
             ck = args.checkpoint if n in LEARNED_POLICIES else None
             jobs += [(s, n, e, ck, args.device, False, per) for e in range(args.episodes)]
     with tqdm(total=len(jobs), desc=f"sweep {kind}", unit="ep", file=sys.stderr, disable=args.quiet or None) as bar:
-        stream = ordered_map(episode_job, jobs, args.workers)
+        stream = job_stream(episode_job, jobs, args.workers, getattr(args, "ray_address", None), env=worker_env())
         for p, n in cells:
             res = []
             for _ in range(args.episodes):

@@ -6,42 +6,13 @@ traffic leaves the machine, and every Ray process ends with the namespace. CI se
 so a missing Ray or `unshare` fails there instead of skipping.
 """
 import json
-import os
-import shutil
-import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 import torch
 
-REQUIRED = os.environ.get("BOXTWIN_REQUIRE_RAY") == "1"
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _need(ok: bool, why: str):
-    if not ok:
-        if REQUIRED:
-            pytest.fail(f"{why} (BOXTWIN_REQUIRE_RAY=1)")
-        pytest.skip(why)
-
-
-def _ray():
-    try:
-        import ray
-    except ImportError:
-        ray = None
-    _need(ray is not None, "Ray is not installed: pip install -e .[ray]")
-    return ray
-
-
-def _namespace_ok() -> bool:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return False
-    r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", "true"], capture_output=True)
-    return r.returncode == 0
-
+from tests.raycluster import in_namespace, require_namespace, require_ray
 
 # ------------------------------------------------------------------ the weight push against fake actors
 class _Remote:
@@ -74,7 +45,7 @@ class _Collector:
 
 @pytest.fixture
 def fake_ray(monkeypatch):
-    ray = _ray()
+    ray = require_ray()
     monkeypatch.setattr(ray, "put", lambda x: x)
     monkeypatch.setattr(ray, "get", lambda xs: list(xs))
     return ray
@@ -123,7 +94,7 @@ def test_ray_flags_need_the_ray_backend(capsys):
     with pytest.raises(SystemExit) as e:
         train.parse_args(["ppo", "--ray-address", "127.0.0.1:1"])
     assert e.value.code == 2 and "only for --backend ray" in capsys.readouterr().err
-    _ray()
+    require_ray()
     with pytest.raises(SystemExit) as e:
         train.parse_args(["ppo", "--backend", "ray", "--collector-cpus", "0"])
     assert e.value.code == 2 and "--collector-cpus 0" in capsys.readouterr().err
@@ -131,24 +102,21 @@ def test_ray_flags_need_the_ray_backend(capsys):
 
 # ------------------------------------------------------------------ a real two-node cluster
 def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_actors(tmp_path):
-    _ray()
-    _need(_namespace_ok(), "cannot make a network namespace (`unshare --net --pid --fork --mount-proc`)")
+    require_ray()
+    require_namespace()
     run = tmp_path / "run"
     train = (f"{sys.executable} -m agents.train ppo --env env1 --num-envs 4 --rollout-len 8 --minibatch 32 --epochs 1 "
              f"--eval-every 0 --ckpt-every 1 --threads 1 --no-progress --backend ray --ray-address 127.0.0.1:6390 "
              f"--run-dir {run}")
     script = textwrap.dedent(f"""\
         set -u
-        ip link set lo up
-        export RAY_USAGE_STATS_ENABLED=0
         ray start --head --num-cpus 1 --port 6390 --node-ip-address 127.0.0.1 --include-dashboard=false --disable-usage-stats > {tmp_path}/head.log 2>&1 || exit 90
         ray start --address 127.0.0.1:6390 --num-cpus 1 --node-ip-address 127.0.0.1 --disable-usage-stats > {tmp_path}/node.log 2>&1 || exit 91
         {train} --num-collectors 2 --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc
         {train} --num-collectors 2 --total-steps 192 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
         {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc
         """)
-    r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", "bash", "-c", script], cwd=ROOT,
-                       capture_output=True, text=True, timeout=420)
+    r = in_namespace(script)
     assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
     rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many")}
     assert rc["first"] == 0, (tmp_path / "first.err").read_text()[-2000:]
