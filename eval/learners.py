@@ -37,7 +37,9 @@ def _curve(run: Path) -> list[tuple[int, float]]:
 
 def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, seed: int, search_episodes: int,
             rotation: bool | None = None, classic=CLASSIC, buffers=(), buffer_label: str = "H2RL",
-            search_width: int = 16, search_children: int = 512) -> dict:
+            search_width: int = 16, search_children: int = 512, trace=None) -> dict:
+    """trace: a callable given each traced episode's record (agents.evaluate's trace) with its row named: ``policy``
+    and, for learned rows, ``train_seed`` and ``mask``; buffer and search rows are not traced."""
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
     from agents.learned import LearnedAgent, agent_env
@@ -59,7 +61,9 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
             row = {"path": str(p), "train_seed": ck["args"]["seed"], "steps": ck["step"], "wall_s": ck["wall_s"],
                    "device": ck.get("device", "cpu"), "curve": _curve(p) if p.is_dir() else []}
             for mode in ("env", "predicted"):
-                r = evaluate(LearnedAgent(ck, mask_mode=mode), bs, episodes, seed=seed, rules=rs.rules)
+                tag = {"policy": label, "train_seed": ck["args"]["seed"], "mask": mode}
+                r = evaluate(LearnedAgent(ck, mask_mode=mode), bs, episodes, seed=seed, rules=rs.rules,
+                             trace=None if trace is None else (lambda rec, tag=tag: trace({**tag, **rec})))
                 row[mode] = {"su": r.su, "compactness": r.compactness}
             seeds.append(row)
             agents[f"{label}/s{row['train_seed']}"] = LearnedAgent(ck)
@@ -73,7 +77,8 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     rule_policies = {}
     for name in classic:
         rule_policies[name] = make_policy(name, bs, seed=seed, reading=rs.reading)
-        r = evaluate(rule_policies[name], bs, episodes, seed=seed, rules=rs.rules)
+        r = evaluate(rule_policies[name], bs, episodes, seed=seed, rules=rs.rules,
+                     trace=None if trace is None else (lambda rec, name=name: trace({"policy": name, **rec})))
         doc["classic"][name] = {"su": r.su, "compactness": r.compactness}
     if search_episodes:
         from agents.search import oracle_search
@@ -186,6 +191,8 @@ def main(argv=None) -> int:
     p.add_argument("--search-width", type=int, default=16, help="the search's beam width")
     p.add_argument("--search-children", type=int, default=512, help="candidate placements the search builds per box")
     p.add_argument("--out", type=output_path, default=None, help="JSON path (written atomically); a .md beside it")
+    p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
+                   help="write one JSON line per episode of every learned and classic row: boxes and decisions (r, x, y, z)")
     p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON and exit")
     a = p.parse_args(argv)
     if a.markdown:
@@ -215,9 +222,15 @@ def main(argv=None) -> int:
         p.error(str(e))
     if a.buffer and "H2RL" not in runs:
         p.error("--buffer needs an --run H2RL=... (the agent whose critic controls the buffer)")
+    import contextlib
+
+    from agents.atomic import JsonLines
+
     try:
-        doc = measure(a.env, a.rules, runs, a.episodes, a.seed, a.search_episodes, a.rotation, a.classic, a.buffer,
-                      search_width=a.search_width, search_children=a.search_children)
+        with (JsonLines(a.trace) if a.trace else contextlib.nullcontext()) as out:
+            doc = measure(a.env, a.rules, runs, a.episodes, a.seed, a.search_episodes, a.rotation, a.classic, a.buffer,
+                          search_width=a.search_width, search_children=a.search_children,
+                          trace=out.write if out is not None else None)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -43,8 +43,9 @@ def _ckpt(env: str, key: str, ruleset: str, checkpoint_dir: Path | None):
 
 
 def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None, rulesets=("literal",),
-            progress: bool = True) -> dict:
-    """Run every cell under each rule set; learned agents come from `checkpoint_dir` (default: agents/checkpoints)."""
+            progress: bool = True, trace=None) -> dict:
+    """Run every cell under each rule set; learned agents come from `checkpoint_dir` (default: agents/checkpoints).
+    trace: a callable given each Table I episode's record (agents.evaluate's trace) with ``rules`` and ``policy``."""
     from agents import learned
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
@@ -74,7 +75,9 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                         res["cards"][path.name] = json.loads(card.read_text())
                 else:
                     policy = make_policy(key, bs, seed=seed, reading=rs.reading)
-                r = evaluate(policy, bs, episodes, seed=seed, rules=rs.rules)
+                tag = {"rules": rsn, "policy": key}
+                r = evaluate(policy, bs, episodes, seed=seed, rules=rs.rules,
+                             trace=None if trace is None else (lambda rec, tag=tag: trace({**tag, **rec})))
                 out["table1"][env][key] = r.metric(rs.su_metric)
                 if progress:
                     print(f"[tables] {rsn} {env} {key}: {_fmt(out['table1'][env][key])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
@@ -142,6 +145,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", action="store_true", help="print the raw numbers as JSON instead of markdown")
     p.add_argument("--out", type=output_path, default=None, help="also write the markdown to this file (atomically)")
+    p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
+                   help="write one JSON line per Table I episode: boxes and decisions (r, x, y, z) as executed")
     p.add_argument("--save", type=output_path, default=None,
                    help="also write the raw numbers as JSON (atomically; eval.report renders docs/results/tables.json)")
     a = p.parse_args(argv)
@@ -166,8 +171,13 @@ def main(argv=None):
     ckdir = Path(a.checkpoint_dir) if a.checkpoint_dir else None
     if ckdir is not None and not ckdir.is_dir():
         p.error(f"--checkpoint-dir {ckdir} is not a folder")
+    import contextlib
+
+    from agents.atomic import JsonLines
+
     try:
-        res = measure(a.envs, a.episodes, a.seed, a.buffers, ckdir, a.rulesets)
+        with (JsonLines(a.trace) if a.trace else contextlib.nullcontext()) as tr:
+            res = measure(a.envs, a.episodes, a.seed, a.buffers, ckdir, a.rulesets, trace=tr.write if tr else None)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)

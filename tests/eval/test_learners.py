@@ -50,3 +50,20 @@ def test_env2r_evaluates_the_env2_agents():
                            episodes=3, seed=0, search_episodes=0, classic=())
     row = doc["learned"]["H2RL"][0]
     assert doc["env"] == "env2r" and len(row["env"]["su"]) == 3 and all(0.2 < v <= 1 for v in row["env"]["su"])
+
+
+def test_trace_names_each_row_and_replays_its_su(tmp_path):
+    import json
+
+    tr = tmp_path / "t.jsonl"
+    assert learners.main(["--env", "env2", "--rules", "paper", "--run", "H2RL=agents/checkpoints/env2-paper_student.pt",
+                          "--episodes", "2", "--search-episodes", "0", "--classic", "dblf", "--trace", str(tr),
+                          "--out", str(tmp_path / "l.json")]) == 0
+    recs = [json.loads(line) for line in tr.read_text().splitlines()]
+    doc = json.loads((tmp_path / "l.json").read_text())
+    s = doc["learned"]["H2RL"][0]["train_seed"]
+    rows = [(r["policy"], r.get("train_seed"), r.get("mask")) for r in recs]
+    assert rows == [("H2RL", s, "env")] * 2 + [("H2RL", s, "predicted")] * 2 + [("dblf", None, None)] * 2
+    assert [r["su"] for r in recs[:2]] == doc["learned"]["H2RL"][0]["env"]["su"]
+    assert [r["su"] for r in recs[4:]] == doc["classic"]["dblf"]["su"]
+    assert all(len(r["decisions"]) >= 1 and r["end"] in ("no_fit", "infeasible") for r in recs)

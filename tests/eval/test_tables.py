@@ -38,3 +38,18 @@ def test_cli_bad_input(capsys):
             tables.main(argv)
         assert e.value.code == 2
         assert needle in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_trace_writes_every_table1_episode(tmp_path, capsys):
+    import json
+
+    from eval import tables
+
+    tr = tmp_path / "t.jsonl"
+    tables.main(["--envs", "env1", "--episodes", "2", "--rulesets", "literal", "--buffers", "--trace", str(tr)])  # volume SU
+    recs = [json.loads(line) for line in tr.read_text().splitlines()]
+    assert [(r["policy"], r["episode"]) for r in recs] == [(k, e) for k, _ in tables.ROWS_I for e in (0, 1)]
+    assert all(r["rules"] == "literal" and r["support"] == 0.9 and r["decisions"] for r in recs)
+    md = capsys.readouterr().out
+    heur = md.split("| Heuristic | ")[1].split(" ± ")[0]
+    assert float(heur) == pytest.approx(100 * sum(r["su"] for r in recs[:2]) / 2, abs=0.006)
