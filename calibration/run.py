@@ -54,9 +54,11 @@ def _rel(est: float, true: float) -> float | None:
     return None if true == 0 else float(est / true - 1.0)
 
 
-def step_intrinsics(views: int, rng: np.random.Generator, log, image_noise=None) -> tuple[object, Intrinsics]:
+def step_intrinsics(views: int, rng: np.random.Generator, log, image_noise=None, keep=None) -> tuple[object, Intrinsics]:
     with build_cell(handheld_board="handheld") as cell:
         images = capture.intrinsic_views(cell, "handheld", views, rng, image_noise)
+        if keep is not None:
+            keep["intrinsic_images"] = images
         res = calibrate_intrinsics(images, get_spec("handheld"), distortion="none")
         truth = cell.intrinsics()
     i = res.intrinsics
@@ -67,12 +69,14 @@ def step_intrinsics(views: int, rng: np.random.Generator, log, image_noise=None)
 
 
 def step_extrinsics(intr: Intrinsics, noise: NoiseSpec | None, n_frames: int, rng: np.random.Generator, log,
-                    image_noise=None):
+                    image_noise=None, keep=None):
     spec = get_spec("bin")
     with build_cell(bin_board="bin") as cell:
         capture.park_arm(cell)
         ir = [capture.ir_image(cell, image_noise) for _ in range(n_frames)]
         depth = capture.depth_frames(cell, n_frames, noise, rng)
+        if keep is not None:
+            keep.update(bin_images=ir, bin_depth=depth, T_bin_board=cell.T_bin_board)
         res = camera_to_bin(ir, spec, intr, cell.T_bin_board, depth_frames=depth)
         truth = cell.T_bin_cam()
     e, e0 = frames.pose_error(res.T_bin_cam, truth), frames.pose_error(res.T_bin_cam_pnp, truth)
@@ -83,12 +87,14 @@ def step_extrinsics(intr: Intrinsics, noise: NoiseSpec | None, n_frames: int, rn
 
 
 def step_handeye(intr: Intrinsics, T_bin_cam: np.ndarray, poses: int, rng: np.random.Generator, log,
-                 image_noise=None):
+                 image_noise=None, keep=None):
     with build_cell(tool_board="tool") as cell:
         cap = capture.handeye_views(cell, poses, rng, image_noise=image_noise)
         res = calibrate_hand_eye(cap.images, cap.T_base_flange, get_spec("tool"), intr)
         T_base_bin = frames.inv(cell.T_world_base()) @ cell.T_world_bin()  # cell layout (robot -> bin)
         truth = frames.inv(cell.T_world_base()) @ cell.T_world_cam()
+    if keep is not None:
+        keep.update(handeye_images=cap.images, T_base_flange=cap.T_base_flange, T_base_bin=T_base_bin)
     e = frames.pose_error(res.T_base_cam, truth)
     cons = frames.pose_error(res.T_base_cam, T_base_bin @ T_bin_cam)
     log(f"T_base_cam  hand-eye: {e.translation_mm:.3f} mm {e.rotation_deg:.4f} deg from truth; vs layout*T_bin_cam "
@@ -169,10 +175,11 @@ def step_noise(intr: Intrinsics, T_bin_cam: np.ndarray, noise: NoiseSpec | None,
 
 
 def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses: int, log=print,
-        command: str | None = None, ir_noise_dn: float = 0.0) -> dict:
+        command: str | None = None, ir_noise_dn: float = 0.0, save_captures: Path | None = None) -> dict:
     """Run all steps and write the calibration file; returns the written document.
 
     ir_noise_dn: Gaussian read noise on the IR images [grey levels] (twin.noise models depth only).
+    save_captures: also write the intrinsics, bin and hand-eye captures there (calibration.captures).
     """
     command = command or (f"python -m calibration.run --out {out} --noise {noise_name} --seed {seed} "
                           f"--views {views} --frames {n_frames} --poses {poses} --ir-noise {ir_noise_dn:g}")
@@ -180,10 +187,16 @@ def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses:
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     img_noise = capture.ImageNoise(ir_noise_dn, np.random.default_rng(seed + 1000)) if ir_noise_dn > 0 else None
-    intr_res, intr_truth = step_intrinsics(views, rng, log, img_noise)
+    keep = {} if save_captures is not None else None
+    intr_res, intr_truth = step_intrinsics(views, rng, log, img_noise, keep)
     intr = intr_res.intrinsics
-    ext, T_bin_cam_true, e_ext, e_pnp = step_extrinsics(intr, noise, n_frames, rng, log, img_noise)
-    he, cap, e_he, cons, T_base_bin = step_handeye(intr, ext.T_bin_cam, poses, rng, log, img_noise)
+    ext, T_bin_cam_true, e_ext, e_pnp = step_extrinsics(intr, noise, n_frames, rng, log, img_noise, keep)
+    he, cap, e_he, cons, T_base_bin = step_handeye(intr, ext.T_bin_cam, poses, rng, log, img_noise, keep)
+    if keep is not None:
+        from calibration import captures
+
+        captures.save(save_captures, captures.Captures(**keep, source="twin"))
+        log(f"captures    saved to {save_captures}")
     nf = step_noise(intr, ext.T_bin_cam, noise, n_frames, rng, log)
     noise_block = None
     if nf is not None:
@@ -236,6 +249,56 @@ def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses:
     return cal.to_dict(created=created, residuals=residuals, inputs=inputs)
 
 
+def run_captures(folder: Path, out: Path, log=print, command: str | None = None) -> dict:
+    """Calibrate from a captures folder (calibration.captures): intrinsics, T_bin_cam and T_base_cam with the same
+    estimators as the twin run. The depth-noise fit needs boxes placed at known spots, so it is not run: the file
+    has no noise block and perception keeps its preset. Returns the written document."""
+    from calibration import captures
+
+    t0 = time.perf_counter()
+    cap = captures.load(folder)
+    intr_res = calibrate_intrinsics(cap.intrinsic_images, get_spec(cap.boards["intrinsics"]), distortion="none")
+    intr = intr_res.intrinsics
+    log(f"intrinsics  fx {intr.fx:.2f}  fy {intr.fy:.2f}  cx {intr.cx:.2f}  cy {intr.cy:.2f}  RMS {intr_res.rms_px:.3f} px  "
+        f"{intr_res.n_views}/{intr_res.n_images} views")
+    ext = camera_to_bin(cap.bin_images, get_spec(cap.boards["bin"]), intr, cap.T_bin_board, depth_frames=cap.bin_depth or None)
+    log(f"T_bin_cam   {ext.method}: RMS {ext.rms_px:.3f} px, depth {ext.depth_rms_m * 1000:.2f} mm on {ext.n_depth_px} px")
+    he = calibrate_hand_eye(cap.handeye_images, cap.T_base_flange, get_spec(cap.boards["handeye"]), intr)
+    log(f"T_base_cam  hand-eye: {he.n_used}/{he.n_poses} poses, RMS {he.refined_rms_px:.3f} px")
+    res_he = {"closed_form_rms_px": he.pnp_rms_px, "refined_rms_px": he.refined_rms_px,
+              "pose_consistency_median_mm": he.residual_mm, "pose_consistency_median_deg": he.residual_deg,
+              "T_flange_board": he.T_flange_board.tolist()}
+    if cap.T_base_bin is not None:
+        cons = frames.pose_error(he.T_base_cam, cap.T_base_bin @ ext.T_bin_cam)
+        res_he.update(vs_T_base_bin_T_bin_cam_mm=cons.translation_mm, vs_T_base_bin_T_bin_cam_deg=cons.rotation_deg,
+                      T_base_bin_layout=cap.T_base_bin.tolist())
+    residuals = {
+        "intrinsics": {"rms_px": intr_res.rms_px, "per_view_rms_px": intr_res.per_view_rms_px,
+                       "std_fx_px": intr_res.std_fx_px, "std_fy_px": intr_res.std_fy_px},
+        "T_bin_cam": {"rms_px": ext.rms_px, "depth_rms_m": ext.depth_rms_m,
+                      "corners_only_vs_refined_mm_deg": list(frames.astuple(frames.pose_error(ext.T_bin_cam_pnp, ext.T_bin_cam)))},
+        "T_base_cam": res_he,
+    }
+    inputs = {
+        "command": command or f"python -m calibration.run --captures {folder} --out {out}", "captures": str(folder),
+        "captures_source": cap.source,
+        "intrinsics": {"board": cap.boards["intrinsics"], "images": intr_res.n_images, "views_used": intr_res.n_views,
+                       "corners": intr_res.n_corners, "dropped": intr_res.dropped},
+        "T_bin_cam": {"board": cap.boards["bin"], "images": ext.n_images, "views_used": ext.n_views, "corners": ext.n_corners,
+                      "depth_frames": ext.n_depth_frames, "depth_px": ext.n_depth_px, "T_bin_board": cap.T_bin_board.tolist()},
+        "T_base_cam": {"board": cap.boards["handeye"], "poses": he.n_poses, "poses_used": he.n_used},
+        "noise": "not fitted from captures (needs boxes at known spots); perception uses its preset",
+    }
+    method = ("intrinsics: cv2.calibrateCamera on ChArUco corners (distortion 'none', rectified depth stream); "
+              f"T_bin_cam: {ext.method}; T_base_cam: {he.method}; from saved captures")
+    cal = Calibration(intr, ext.T_bin_cam, he.T_base_cam, None, source=f"captures ({cap.source})", method=method)
+    created = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    inputs["wall_s"] = round(time.perf_counter() - t0, 1)
+    write_calibration(cal, out, created=created, residuals=residuals, inputs=inputs)
+    log(f"wrote {out} ({inputs['wall_s']} s)")
+    return cal.to_dict(created=created, residuals=residuals, inputs=inputs)
+
+
 def main(argv=None) -> int:
     from agents.cli import Parser, output_path, seed
 
@@ -248,8 +311,21 @@ def main(argv=None) -> int:
     ap.add_argument("--ir-noise", type=float, default=0.0,
                     help="Gaussian read noise on the IR images [grey levels, 0-255]; twin.noise models depth only")
     ap.add_argument("--poses", type=int, default=12, help="arm poses with the tool board in view for hand-eye (>= 10)")
+    ap.add_argument("--captures", default=None, metavar="DIR",
+                    help="calibrate from a captures folder (captures.json; a real cell's) instead of the twin")
+    ap.add_argument("--save-captures", default=None, metavar="DIR", help="also save the twin's captures there")
     a = ap.parse_args(argv)
+    cmd = "python -m calibration.run " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
+        if a.captures is not None:
+            if a.save_captures is not None:
+                raise CalibrationError("--captures and --save-captures exclude each other: the first reads a folder, "
+                                       "the second writes the twin's")
+            out = Path(a.out)
+            if out.exists() and out.is_dir():
+                raise CalibrationError(f"--out {out} is a directory; give a file path")
+            run_captures(Path(a.captures), out, command=cmd)
+            return 0
         if not a.ir_noise >= 0:
             raise CalibrationError(f"--ir-noise must be >= 0 grey levels, got {a.ir_noise}")
         if a.views < 10 or a.poses < 10 or a.frames < 1:
@@ -257,8 +333,10 @@ def main(argv=None) -> int:
         out = Path(a.out)
         if out.exists() and out.is_dir():
             raise CalibrationError(f"--out {out} is a directory; give a file path")
-        run(out, a.noise, a.seed, a.views, a.frames, a.poses, ir_noise_dn=a.ir_noise,
-            command="python -m calibration.run " + " ".join(argv if argv is not None else sys.argv[1:]))
+        if a.save_captures is not None and Path(a.save_captures).is_file():
+            raise CalibrationError(f"--save-captures {a.save_captures} is a file; give a folder")
+        run(out, a.noise, a.seed, a.views, a.frames, a.poses, ir_noise_dn=a.ir_noise, command=cmd,
+            save_captures=Path(a.save_captures) if a.save_captures else None)
     except (CalibrationError, NoiseError) as e:
         print(f"calibration.run: {e}", file=sys.stderr)
         return 2

@@ -18,9 +18,42 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cal") / "cal.json"
-    assert main(["--out", str(out), "--views", "12", "--poses", "10", "--frames", "2", "--seed", "1"]) == 0
+    d = tmp_path_factory.mktemp("cal")
+    out = d / "cal.json"
+    assert main(["--out", str(out), "--views", "12", "--poses", "10", "--frames", "2", "--seed", "1",
+                 "--save-captures", str(d / "captures")]) == 0
     return out
+
+
+def test_saved_captures_calibrate_to_the_same_file(written, tmp_path):
+    """The twin's captures on disk (PNG, .npy, poses) give the estimates the in-process run gave, to the bit:
+    the path a real cell's captures take."""
+    from calibration import captures
+
+    cap = captures.load(written.parent / "captures")
+    assert (len(cap.intrinsic_images), len(cap.bin_images), len(cap.bin_depth), len(cap.handeye_images)) == (12, 2, 2, 10)
+    again = tmp_path / "from_captures.json"
+    assert main(["--captures", str(written.parent / "captures"), "--out", str(again)]) == 0
+    a, b = json.loads(written.read_text()), json.loads(again.read_text())
+    assert b["source"] == "captures (twin)" and b["noise"] is None
+    for k in ("fx", "fy", "cx", "cy"):
+        assert b["camera"][k] == a["camera"][k], k
+    assert np.array_equal(b["T_bin_cam"], a["T_bin_cam"]) and np.array_equal(b["T_base_cam"], a["T_base_cam"])
+    assert b["residuals"]["T_base_cam"]["vs_T_base_bin_T_bin_cam_mm"] == a["residuals"]["T_base_cam"]["vs_T_base_bin_T_bin_cam_mm"]
+
+
+def test_bad_captures_give_one_line_errors(written, tmp_path, capsys):
+    import shutil
+
+    assert main(["--captures", str(tmp_path), "--out", str(tmp_path / "x.json")]) == 2
+    assert "no captures.json there" in capsys.readouterr().err
+    broken = tmp_path / "broken"
+    shutil.copytree(written.parent / "captures", broken)
+    (broken / "handeye_003.png").unlink()
+    assert main(["--captures", str(broken), "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("handeye_003.png is missing or not an image") and "\n" not in err
+    assert not (tmp_path / "x.json").exists()
 
 
 def test_file_is_complete_and_within_targets(written):
