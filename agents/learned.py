@@ -195,6 +195,15 @@ def feasibility_quality(agent: LearnedAgent, env, episodes: int, seed: int, rule
     return {"precision_infeasible": tp / max(pred, 1), "recall_infeasible": tp / max(true, 1)}
 
 
+def training_rules(ck: dict):
+    """The grid rules a checkpoint's run trained under (its args), which its card's numbers are measured on."""
+    from agents.grid import GridRules
+
+    targs = ck.get("args", {})
+    return GridRules(support=targs.get("support", 0.9), feasibility=targs.get("feasibility", "support"),
+                     rotation=targs.get("rotation", "on") == "on")
+
+
 CURVE_LOGS = ("eval/su.csv", "time/wall_s.csv")  # what eval.curves and eval.learners read from a run folder
 
 
@@ -214,11 +223,8 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         "train_eval_su": ck.get("eval_su"), "best_train_eval_su": ck.get("best_eval_su"),
     }
     agent = LearnedAgent(small)
-    from agents.grid import GridRules
-
     targs = ck.get("args", {})
-    rules = GridRules(support=targs.get("support", 0.9), feasibility=targs.get("feasibility", "support"),
-                      rotation=targs.get("rotation", "on") == "on")  # the grid the run trained on
+    rules = training_rules(ck)
     card["support"] = rules.support
     card["grid_feasibility"], card["rotation"] = rules.feasibility, "on" if rules.rotation else "off"
     if agent.actor is not None:

@@ -1,4 +1,7 @@
 """agents.learned: checkpoints -> policy and critic callables; one-line errors for bad checkpoints."""
+import json
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -110,3 +113,30 @@ def test_rules_pick_the_shipped_agent_trained_under_them(capsys):
     assert learned.load_agent("env1", "h2rl").rules in ("default", "literal")
     custom = learned.load_agent("env1", "h2rl", rules="nosuchrules")  # none shipped: the literal agent, with a note
     assert custom.rules in ("default", "literal") and "literal-rules agent acts" in capsys.readouterr().err
+
+
+SHIPPED_CARDS = sorted((Path(__file__).resolve().parents[2] / "agents" / "checkpoints").glob("*.json"))
+
+
+@pytest.mark.parametrize("card", SHIPPED_CARDS, ids=lambda p: p.stem)
+def test_each_shipped_agent_reproduces_its_card(card):
+    """The card's numbers from the shipped weights, on its episodes of its eval seed under the rules the run trained
+    on: a learner's SU (and compactness where the card has it), a teacher's mean V(s0)."""
+    from agents.boxes import load_box_set
+    from agents.engine import PackingBatch
+    from agents.evaluate import evaluate
+    from agents.train import load_checkpoint
+
+    c = json.loads(card.read_text())
+    ck = load_checkpoint(card.with_suffix(".pt"))
+    bs, rules = load_box_set(ck["env"]), learned.training_rules(ck)
+    agent = learned.LearnedAgent(ck)
+    if c["kind"] == "teacher":
+        b = PackingBatch(bs, c["episodes"], seed=c["eval_seed"], rules=rules)
+        b.reset()
+        assert agent.value(b.heightmap, b.box).mean().item() == pytest.approx(c["value_s0_mean"], abs=1e-6)
+        return
+    r = evaluate(agent, bs, c["episodes"], seed=c["eval_seed"], rules=rules)
+    assert sum(r.su) / len(r.su) == pytest.approx(c["su_mean"], abs=1e-9)
+    if "compactness_mean" in c:
+        assert sum(r.compactness) / len(r.compactness) == pytest.approx(c["compactness_mean"], abs=1e-9)
