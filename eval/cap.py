@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}", help="default: the rule set's (on)")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
+    p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
+                   help="write one JSON line per episode of every online packer: boxes and decisions (r, x, y, z)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", type=output_path, default=None, help="also write the JSON here (atomically; e.g. docs/results/cap_env2-paper.json)")
     a = p.parse_args(argv)
@@ -61,6 +63,16 @@ def main(argv=None) -> int:
     if any(worse.values()):
         print(f"error: the search fell below a seed packer on some episodes ({worse}); this is a bug", file=sys.stderr)
         return 1
+    if a.trace:  # the online packers once more, on the same episodes, recording their decisions
+        from agents.atomic import JsonLines
+        from agents.evaluate import evaluate
+
+        with JsonLines(a.trace) as tr:
+            for n, pol in pols.items():
+                r = evaluate(pol, bs, a.episodes, seed=a.seed, rules=rs.rules, trace=lambda rec, n=n: tr.write({"policy": n, **rec}))
+                if any(abs(x - y) > 1e-12 for x, y in zip(r.su, res.seed_su[n])):
+                    print(f"error: --trace: {n} packed differently when traced; this is a bug", file=sys.stderr)
+                    return 1
     better = {n: sum(s > o + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
     found = {k: res.source.count(k) for k in sorted(set(res.source))}
     m, se = mean_sem(res.su)

@@ -43,3 +43,18 @@ def test_box_larger_than_bin_via_cli(tmp_path):
     p.write_text(json.dumps({"bin": {"W": 10, "L": 10, "H": 10}, "boxes": [{"sku": "huge", "size_mm": [50, 50, 200], "mass_g": 1}]}))
     r = subprocess.run([sys.executable, "-m", "eval.grid", "--env", str(p), "--episodes", "3"], capture_output=True, text=True)
     assert r.returncode == 2 and "boxes[0] (huge)" in r.stderr and "larger than the bin" in r.stderr
+
+
+def test_cap_trace_replays_each_online_packers_su(tmp_path, capsys):
+    import json
+
+    from eval import cap
+
+    tr, out = tmp_path / "t.jsonl", tmp_path / "cap.json"
+    assert cap.main(["--env", "env1", "--episodes", "3", "--width", "2", "--max-children", "16",
+                     "--policies", "dblf", "hm-min", "--trace", str(tr), "--out", str(out)]) == 0
+    recs = [json.loads(line) for line in tr.read_text().splitlines()]
+    doc = json.loads(out.read_text())
+    assert [(r["policy"], r["episode"]) for r in recs] == [(n, e) for n in ("dblf", "hm-min") for e in range(3)]
+    for n in ("dblf", "hm-min"):
+        assert [r["su"] for r in recs if r["policy"] == n] == doc["online"][n]["per_episode"]
