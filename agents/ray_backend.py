@@ -13,6 +13,7 @@ message) and reads each actor's policy weights back to compare them with the lea
 from __future__ import annotations
 
 import os
+import socket
 
 import torch
 
@@ -32,6 +33,8 @@ def connect(address: str, num_collectors: int, collector_cpus: float) -> dict:
     import ray
 
     need = num_collectors * collector_cpus
+    if address != LOCAL:
+        _reachable(address)
     if ray.is_initialized():
         ray.shutdown()
     kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)  # actor errors arrive as exceptions
@@ -50,6 +53,19 @@ def connect(address: str, num_collectors: int, collector_cpus: float) -> dict:
         raise RayBackendError(f"--num-collectors {num_collectors} x --collector-cpus {collector_cpus:g} needs {need:g} CPUs; "
                               f"the cluster at {address} has {cpus:g} on {nodes} node(s): lower them or add nodes")
     return {"address": address, "cpus": cpus, "nodes": nodes}
+
+
+def _reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A TCP connect to the head's port first: ray.init waits minutes on an address where nothing listens."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise RayBackendError(f"--ray-address {address}: give host:port of the cluster's head (the --port of "
+                              "`ray start --head`), or local")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        raise RayBackendError(f"--ray-address {address}: nothing answers there ({err.strerror or err}); start the cluster "
+                              "with `ray start --head --port PORT` or pass --ray-address local") from None
 
 
 def remote_options(collector_cpus: float) -> dict:

@@ -115,10 +115,11 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
         {train} --num-collectors 2 --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc
         {train} --num-collectors 2 --total-steps 192 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
         {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc
+        {train.replace("6390", "6398").replace(str(run), str(tmp_path / "none_run"))} --num-collectors 1 --total-steps 256 > /dev/null 2> {tmp_path}/none.err; echo $? > {tmp_path}/none.rc
         """)
     r = in_namespace(script)
     assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
-    rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many")}
+    rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many", "none")}
     assert rc["first"] == 0, (tmp_path / "first.err").read_text()[-2000:]
     assert "2 node(s), 2 CPUs; 2 collector actor(s) x 1 CPU" in (tmp_path / "first.err").read_text()
     assert json.loads((tmp_path / "first.out").read_text().splitlines()[-1])["step"] == 128  # 2 iterations x 64 frames
@@ -133,3 +134,5 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
         "error: --num-collectors 3 x --collector-cpus 1 needs 3 CPUs; the cluster at 127.0.0.1:6390 has 2 on 2 node(s): "
         "lower them or add nodes")
     assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 192  # the refused run changed nothing
+    err = (tmp_path / "none.err").read_text().strip().splitlines()
+    assert rc["none"] == 2 and err[-1].startswith("error: --ray-address 127.0.0.1:6398: nothing answers there")
