@@ -155,7 +155,7 @@ def render(results: Path = RESULTS) -> str:
                 f"`python -m eval.learners --env {doc['env']} --rules {doc['rules']}{flags} "
                 + " ".join(f"--run {k}={','.join(s['path'] for s in v)}" for k, v in doc["learned"].items())
                 + f" --episodes {doc['episodes']} --seed {doc['seed']} --out {f.relative_to(ROOT)}`", "",
-                learners.markdown(doc, learners.summarise(doc))]
+                learners.markdown(doc, doc.get("summary") or learners.summarise(doc))]  # eval.learners stores it
         png = f.with_name(f.name.replace("learners_", "curves_").replace(".json", ".png"))
         if png.is_file():
             out += [f"Training curves (`python -m eval.curves`, mean over seeds, band: range of the seeds): "

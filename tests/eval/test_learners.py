@@ -41,7 +41,13 @@ def test_claim_b_reads_steps_to_95_percent_of_ppo_final():
 
 
 def test_docs_results_page_is_what_the_json_gives():
+    """The page renders each learners JSON's stored summary; that summary is what summarise computes (checked on
+    one file: the bootstraps take seconds per file)."""
+    import json
+
     assert report.main(["--check"]) == 0, "docs/learning-results.md is stale: run python -m eval.report"
+    doc = json.loads(Path("docs/results/learners_env1-paper-placement.json").read_text())
+    assert json.loads(json.dumps(learners.summarise(doc))) == doc["summary"]
 
 
 def test_env2r_evaluates_the_env2_agents():
