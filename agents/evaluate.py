@@ -56,6 +56,12 @@ class EvalResult:
         return sum(self.boxes) / len(self.boxes)
 
 
+def tagged(trace, **tag):
+    """``trace`` (a callable for evaluate's per-episode records) given each record with ``tag``'s fields first, e.g.
+    the row that played it; None where ``trace`` is None."""
+    return None if trace is None else (lambda rec: trace({**tag, **rec}))
+
+
 def evaluate(policy: Policy, box_set: BoxSet, episodes: int, seed: int = 0, rules: GridRules = GridRules(),
              batch_size: int = 256, device: str = "cpu", progress=None, trace=None) -> EvalResult:
     """Run ``episodes`` episodes (ids 0..episodes-1 under ``seed``) and collect SU and box counts.

@@ -94,25 +94,34 @@ class LearnedAgent:
     def act(self, heightmaps: torch.Tensor, boxes: torch.Tensor, mask: torch.Tensor | None = None,
             rotation: bool = True) -> torch.Tensor:
         """Greedy placement [B, 3] (r, x, y) among the allowed actions; rotation False: r = 0 only (predicted mask)."""
-        from agents.grid import flat_to_rxy, inside_bin
+        from agents.grid import flat_to_rxy
 
         self._need_actor()
         W, L, _ = self.bin_size
         logits, feas = self.actor(heightmaps.to(self.device), boxes.to(self.device))
         if self.mask_mode == "predicted":
-            # the head's prediction blocks what depends on the heights; the bin's geometry bounds the action space
-            inside = inside_bin(boxes.to(self.device), W, L).flatten(1)
-            if not rotation:
-                inside[:, W * L:] = False
-            allowed = (torch.sigmoid(feas) > self.feas_threshold) & inside
-            none = ~allowed.any(1)
-            allowed[none] = inside[none]  # nothing predicted feasible: the plain policy over the bin
+            allowed = self.predicted_allowed(boxes, feas, rotation)
         else:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")
             allowed = mask.to(self.device).reshape(mask.shape[0], -1)
         a = logits.masked_fill(~allowed, float("-inf")).argmax(1)
         return flat_to_rxy(a, W, L)
+
+    def predicted_allowed(self, boxes: torch.Tensor, feas: torch.Tensor, rotation: bool = True) -> torch.Tensor:
+        """The actions the feasibility head allows, bool [B, 2*W*L]: P(feasible) > feas_threshold among the placements
+        inside the bin (r = 0 only without rotation). The head blocks what depends on the heights, the bin's geometry
+        bounds the action space; where the head allows nothing, every placement inside the bin (the plain policy)."""
+        from agents.grid import inside_bin
+
+        W, L, _ = self.bin_size
+        inside = inside_bin(boxes.to(self.device), W, L).flatten(1)
+        if not rotation:
+            inside[:, W * L:] = False
+        allowed = (torch.sigmoid(feas) > self.feas_threshold) & inside
+        none = ~allowed.any(1)
+        allowed[none] = inside[none]
+        return allowed
 
     def __call__(self, *a):
         """policy(batch: PackingBatch) as agents.policy expects, or policy(heightmaps, boxes, mask)."""
@@ -193,6 +202,12 @@ def feasibility_quality(agent: LearnedAgent, env, episodes: int, seed: int, rule
         true += int(t_inf.sum())
         alive &= ~eng.step(agent.act(eng.heightmap, eng.box, eng.mask)).terminated
     return {"precision_infeasible": tp / max(pred, 1), "recall_infeasible": tp / max(true, 1)}
+
+
+def run_checkpoint(path: str | Path) -> Path:
+    """The checkpoint a ``--run`` names: ``checkpoint.pt`` in a run folder (or an exported seed folder), else the file."""
+    p = Path(path)
+    return p / "checkpoint.pt" if p.is_dir() else p
 
 
 def training_rules(ck: dict):

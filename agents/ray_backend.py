@@ -73,10 +73,6 @@ def remote_options(collector_cpus: float) -> dict:
     return {"num_cpus": collector_cpus}
 
 
-def _weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
-    return {k: v.detach().to("cpu", copy=True).contiguous() for k, v in module.state_dict().items()}
-
-
 class WeightPush:
     """Send the learner's policy weights to every collector actor of a ``RayCollector`` and verify them.
 
@@ -92,8 +88,8 @@ class WeightPush:
         import ray
         from tensordict import TensorDict
 
-        w = _weights(self.module)
         td = TensorDict.from_module(self.module).data.apply(lambda t: t.detach().to("cpu", copy=True).contiguous())
+        w = self.module.state_dict()
         ref = ray.put(td)
         actors = list(self.collector.remote_collectors)
         try:
@@ -103,7 +99,7 @@ class WeightPush:
             raise RayBackendError(f"weight push {self.pushes + 1}: a collector actor failed: {actor_message(err)}") from None
         for i, pol in enumerate(remote):
             theirs = pol.state_dict()
-            bad = [k for k, v in w.items() if k not in theirs or not torch.equal(theirs[k].to(v.dtype), v)]
+            bad = [k for k, v in w.items() if k not in theirs or not torch.equal(theirs[k].to(v.dtype), v.cpu())]
             if bad:
                 raise RayBackendError(f"weight push {self.pushes + 1}: actor {i} holds other weights than the learner "
                                       f"({len(bad)} of {len(w)} tensors differ, e.g. {bad[0]})")

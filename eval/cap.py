@@ -65,11 +65,11 @@ def main(argv=None) -> int:
         return 1
     if a.trace:  # the online packers once more, on the same episodes, recording their decisions
         from agents.atomic import JsonLines
-        from agents.evaluate import evaluate
+        from agents.evaluate import evaluate, tagged
 
         with JsonLines(a.trace) as tr:
             for n, pol in pols.items():
-                r = evaluate(pol, bs, a.episodes, seed=a.seed, rules=rs.rules, trace=lambda rec, n=n: tr.write({"policy": n, **rec}))
+                r = evaluate(pol, bs, a.episodes, seed=a.seed, rules=rs.rules, trace=tagged(tr.write, policy=n))
                 if any(abs(x - y) > 1e-12 for x, y in zip(r.su, res.seed_su[n])):
                     print(f"error: --trace: {n} packed differently when traced; this is a bug", file=sys.stderr)
                     return 1

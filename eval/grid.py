@@ -17,6 +17,7 @@ import sys
 from agents.atomic import JsonLines
 from agents.boxes import BoxSetError, load_box_set
 from agents.cli import Parser, device, on_off, output_path, seed
+from agents.evaluate import tagged
 from agents.heuristics import NOISE_MODES, SCANS
 from agents.lookahead import SCORES
 from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
@@ -90,7 +91,7 @@ def run(args) -> dict:
         if args.trace is not None:
             with JsonLines(args.trace) as out:
                 res = evaluate(policy, box_set, args.episodes, seed=args.seed, rules=rules, batch_size=args.batch,
-                               device=args.device, progress=bar, trace=lambda rec: out.write({"policy": args.policy, **rec}))
+                               device=args.device, progress=bar, trace=tagged(out.write, policy=args.policy))
         else:
             res = evaluate(policy, box_set, args.episodes, seed=args.seed, rules=rules, batch_size=args.batch,
                            device=args.device, progress=bar)

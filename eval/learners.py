@@ -23,11 +23,6 @@ import sys
 from pathlib import Path
 
 CLASSIC = ("heuristic", "dblf", "hm-min")
-RULE_ROWS = ("heuristic", "noisy-heuristic", "dblf", "hm-min")
-
-
-def _checkpoint(p: Path) -> Path:
-    return p / "checkpoint.pt" if p.is_dir() else p
 
 
 def _curve(run: Path) -> list[tuple[int, float]]:
@@ -42,7 +37,8 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     and, for learned rows, ``train_seed`` and ``mask``; buffer and search rows are not traced."""
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
-    from agents.learned import LearnedAgent, agent_env
+    from agents.evaluate import tagged
+    from agents.learned import LearnedAgent, agent_env, run_checkpoint
     from agents.policy import evaluate, get_ruleset, make_policy
     from agents.train import load_checkpoint
 
@@ -53,7 +49,7 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     for label, paths in runs.items():
         seeds = []
         for p in paths:
-            ck = load_checkpoint(_checkpoint(p), agent_env(bs))  # env2r: the Env-2 agents
+            ck = load_checkpoint(run_checkpoint(p), agent_env(bs))  # env2r: the Env-2 agents
             trained = ck["args"].get("rotation", "on")
             if trained != doc["rotation"]:
                 raise ValueError(f"--run {label}: {p} was trained with --rotation {trained}; evaluate it with "
@@ -61,9 +57,8 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
             row = {"path": str(p), "train_seed": ck["args"]["seed"], "steps": ck["step"], "wall_s": ck["wall_s"],
                    "device": ck.get("device", "cpu"), "curve": _curve(p) if p.is_dir() else []}
             for mode in ("env", "predicted"):
-                tag = {"policy": label, "train_seed": ck["args"]["seed"], "mask": mode}
                 r = evaluate(LearnedAgent(ck, mask_mode=mode), bs, episodes, seed=seed, rules=rs.rules,
-                             trace=None if trace is None else (lambda rec, tag=tag: trace({**tag, **rec})))
+                             trace=tagged(trace, policy=label, train_seed=ck["args"]["seed"], mask=mode))
                 row[mode] = {"su": r.su, "compactness": r.compactness}
             seeds.append(row)
             agents[f"{label}/s{row['train_seed']}"] = LearnedAgent(ck)
@@ -78,7 +73,7 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     for name in classic:
         rule_policies[name] = make_policy(name, bs, seed=seed, reading=rs.reading)
         r = evaluate(rule_policies[name], bs, episodes, seed=seed, rules=rs.rules,
-                     trace=None if trace is None else (lambda rec, name=name: trace({"policy": name, **rec})))
+                     trace=tagged(trace, policy=name))
         doc["classic"][name] = {"su": r.su, "compactness": r.compactness}
     if search_episodes:
         from agents.search import oracle_search
@@ -174,12 +169,14 @@ def markdown(doc: dict, summary: dict) -> str:
 
 def main(argv=None) -> int:
     from agents.cli import Parser, on_off, output_path, seed
+    from agents.heuristics import RULES
+    from agents.learned import run_checkpoint
 
     p = Parser(prog="python -m eval.learners", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="env2")
     p.add_argument("--rules", default="paper")
     p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}", help="default: the rule set's (on)")
-    p.add_argument("--classic", nargs="*", default=list(CLASSIC), choices=RULE_ROWS, help="rule-based rows")
+    p.add_argument("--classic", nargs="*", default=list(CLASSIC), choices=RULES, help="rule-based rows")
     p.add_argument("--buffer", nargs="*", type=int, default=[], metavar="K", choices=range(1, 6),
                    help="H2RL with buffer control, K waiting slots (1..5), per seed of the H2RL run")
     p.add_argument("--run", action="append", default=[], metavar="LABEL=DIR[,DIR...]",
@@ -205,7 +202,7 @@ def main(argv=None) -> int:
         paths = [Path(x) for x in dirs.split(",") if x]
         if not sep or not label or not paths:
             p.error(f"--run {r!r}: write LABEL=DIR[,DIR...], e.g. H2RL=runs/h2rl/s1,runs/h2rl/s2")
-        missing = [str(x) for x in paths if not _checkpoint(x).is_file()]
+        missing = [str(x) for x in paths if not run_checkpoint(x).is_file()]
         if missing:
             p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
         runs[label] = paths

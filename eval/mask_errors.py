@@ -15,22 +15,20 @@ import torch
 
 
 class Rerank:
-    """Greedy over the head's allowed actions by log pi + w log P(feasible); the bin's geometry bounds the choice."""
+    """Greedy over the actions the agent's feasibility head allows (LearnedAgent.predicted_allowed), by
+    log pi + w log P(feasible)."""
 
-    def __init__(self, agent, w: float, threshold: float = 0.5):
-        self.agent, self.w, self.threshold = agent, w, threshold
+    def __init__(self, agent, w: float):
+        self.agent, self.w = agent, w
 
     @torch.no_grad()
     def __call__(self, batch):
-        from agents.grid import flat_to_rxy, inside_bin
+        from agents.grid import flat_to_rxy
 
         W, L, _ = self.agent.bin_size
         logits, feas = self.agent.actor(batch.heightmap, batch.box)
-        inside = inside_bin(batch.box, W, L).flatten(1)
+        allowed = self.agent.predicted_allowed(batch.box, feas, batch.rules.rotation)
         p = torch.sigmoid(feas.float())
-        allowed = (p > self.threshold) & inside
-        none = ~allowed.any(1)
-        allowed[none] = inside[none]
         score = torch.log_softmax(logits.float().masked_fill(~allowed, -1e9), 1) + self.w * torch.log(p.clamp_min(1e-6))
         return flat_to_rxy(score.masked_fill(~allowed, float("-inf")).argmax(1), W, L)
 
@@ -38,13 +36,12 @@ class Rerank:
 def measure(run: str, env: str, rules: str, episodes: int, seed: int, weights=(1.0, 3.0, 10.0)) -> list[dict]:
     from agents.boxes import load_box_set
     from agents.evaluate import evaluate
-    from agents.learned import LearnedAgent, agent_env
+    from agents.learned import LearnedAgent, agent_env, run_checkpoint
     from agents.policy import get_ruleset
     from agents.train import load_checkpoint
 
     bs, rs = load_box_set(env), get_ruleset(rules)
-    path = run + "/checkpoint.pt" if not run.endswith(".pt") else run
-    agent = LearnedAgent(load_checkpoint(path, agent_env(bs)))
+    agent = LearnedAgent(load_checkpoint(run_checkpoint(run), agent_env(bs)))
     rows, base = [], None
     policies = [("env mask", "env", agent), ("predicted mask", "predicted", agent)] + \
                [(f"rerank w={w:g}", "predicted", Rerank(agent, w)) for w in weights]
@@ -76,9 +73,9 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.episodes < 1:
         p.error(f"--episodes {a.episodes}: give at least 1")
-    from pathlib import Path
+    from agents.learned import run_checkpoint
 
-    if not (Path(a.run).is_file() or (Path(a.run) / "checkpoint.pt").is_file()):
+    if not run_checkpoint(a.run).is_file():
         p.error(f"--run {a.run}: no checkpoint file or run folder with checkpoint.pt there")
     from agents.train import CheckpointError
 

@@ -49,6 +49,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
     from agents import learned
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
+    from agents.evaluate import tagged
     from agents.policy import evaluate, get_ruleset, make_policy
 
     res = {"episodes": episodes, "seed": seed, "envs": list(envs), "rulesets": {}, "missing": [], "cards": {}}
@@ -75,9 +76,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                         res["cards"][path.name] = json.loads(card.read_text())
                 else:
                     policy = make_policy(key, bs, seed=seed, reading=rs.reading)
-                tag = {"rules": rsn, "policy": key}
-                r = evaluate(policy, bs, episodes, seed=seed, rules=rs.rules,
-                             trace=None if trace is None else (lambda rec, tag=tag: trace({**tag, **rec})))
+                r = evaluate(policy, bs, episodes, seed=seed, rules=rs.rules, trace=tagged(trace, rules=rsn, policy=key))
                 out["table1"][env][key] = r.metric(rs.su_metric)
                 if progress:
                     print(f"[tables] {rsn} {env} {key}: {_fmt(out['table1'][env][key])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)

@@ -46,7 +46,9 @@ def main(argv=None) -> int:
     bad = [t for t in a.thresholds if not 0.0 < t < 1.0]
     if bad:
         p.error(f"--thresholds must be in (0, 1), got {bad}")
-    runs = [str(Path(r) / "checkpoint.pt") if Path(r).is_dir() else r for r in a.run.split(",")]
+    from agents.learned import run_checkpoint
+
+    runs = [str(run_checkpoint(r)) for r in a.run.split(",")]
     missing = [r for r in runs if not Path(r).is_file()]
     if missing:
         p.error(f"--run: no checkpoint at {', '.join(missing)}")
