@@ -174,6 +174,25 @@ def step_noise(intr: Intrinsics, T_bin_cam: np.ndarray, noise: NoiseSpec | None,
     return fit, truth, errs
 
 
+def _residuals(intr_res, ext, he, T_base_bin: np.ndarray | None) -> dict:
+    """The estimators' own residuals, as the calibration file stores them; with the layout's T_base_bin, the
+    hand-eye result against T_base_bin * T_bin_cam too."""
+    res_he = {"closed_form_rms_px": he.pnp_rms_px, "refined_rms_px": he.refined_rms_px,
+              "pose_consistency_median_mm": he.residual_mm, "pose_consistency_median_deg": he.residual_deg}
+    if T_base_bin is not None:
+        cons = frames.pose_error(he.T_base_cam, T_base_bin @ ext.T_bin_cam)
+        res_he.update(vs_T_base_bin_T_bin_cam_mm=cons.translation_mm, vs_T_base_bin_T_bin_cam_deg=cons.rotation_deg,
+                      T_base_bin_layout=T_base_bin.tolist())
+    res_he["T_flange_board"] = he.T_flange_board.tolist()
+    return {
+        "intrinsics": {"rms_px": intr_res.rms_px, "per_view_rms_px": intr_res.per_view_rms_px,
+                       "std_fx_px": intr_res.std_fx_px, "std_fy_px": intr_res.std_fy_px},
+        "T_bin_cam": {"rms_px": ext.rms_px, "depth_rms_m": ext.depth_rms_m,
+                      "corners_only_vs_refined_mm_deg": list(frames.astuple(frames.pose_error(ext.T_bin_cam_pnp, ext.T_bin_cam)))},
+        "T_base_cam": res_he,
+    }
+
+
 def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses: int, log=print,
         command: str | None = None, ir_noise_dn: float = 0.0, save_captures: Path | None = None) -> dict:
     """Run all steps and write the calibration file; returns the written document.
@@ -207,14 +226,7 @@ def run(out: Path, noise_name: str, seed: int, views: int, n_frames: int, poses:
               f"T_bin_cam: {ext.method} (SQPnP + LM, then joint corner + board-face depth least squares); "
               f"T_base_cam: {he.method}; noise: calibration.depth_noise flat-region fit")
     residuals = {
-        "intrinsics": {"rms_px": intr_res.rms_px, "per_view_rms_px": intr_res.per_view_rms_px,
-                       "std_fx_px": intr_res.std_fx_px, "std_fy_px": intr_res.std_fy_px},
-        "T_bin_cam": {"rms_px": ext.rms_px, "depth_rms_m": ext.depth_rms_m,
-                      "corners_only_vs_refined_mm_deg": list(frames.astuple(frames.pose_error(ext.T_bin_cam_pnp, ext.T_bin_cam)))},
-        "T_base_cam": {"closed_form_rms_px": he.pnp_rms_px, "refined_rms_px": he.refined_rms_px,
-                       "pose_consistency_median_mm": he.residual_mm, "pose_consistency_median_deg": he.residual_deg,
-                       "vs_T_base_bin_T_bin_cam_mm": cons.translation_mm, "vs_T_base_bin_T_bin_cam_deg": cons.rotation_deg,
-                       "T_base_bin_layout": T_base_bin.tolist(), "T_flange_board": he.T_flange_board.tolist()},
+        **_residuals(intr_res, ext, he, T_base_bin),
         "vs_twin_truth": {
             "fx_rel": _rel(intr.fx, intr_truth.fx), "fy_rel": _rel(intr.fy, intr_truth.fy),
             "cx_px": intr.cx - intr_truth.cx, "cy_px": intr.cy - intr_truth.cy,
@@ -265,20 +277,7 @@ def run_captures(folder: Path, out: Path, log=print, command: str | None = None)
     log(f"T_bin_cam   {ext.method}: RMS {ext.rms_px:.3f} px, depth {ext.depth_rms_m * 1000:.2f} mm on {ext.n_depth_px} px")
     he = calibrate_hand_eye(cap.handeye_images, cap.T_base_flange, get_spec(cap.boards["handeye"]), intr)
     log(f"T_base_cam  hand-eye: {he.n_used}/{he.n_poses} poses, RMS {he.refined_rms_px:.3f} px")
-    res_he = {"closed_form_rms_px": he.pnp_rms_px, "refined_rms_px": he.refined_rms_px,
-              "pose_consistency_median_mm": he.residual_mm, "pose_consistency_median_deg": he.residual_deg,
-              "T_flange_board": he.T_flange_board.tolist()}
-    if cap.T_base_bin is not None:
-        cons = frames.pose_error(he.T_base_cam, cap.T_base_bin @ ext.T_bin_cam)
-        res_he.update(vs_T_base_bin_T_bin_cam_mm=cons.translation_mm, vs_T_base_bin_T_bin_cam_deg=cons.rotation_deg,
-                      T_base_bin_layout=cap.T_base_bin.tolist())
-    residuals = {
-        "intrinsics": {"rms_px": intr_res.rms_px, "per_view_rms_px": intr_res.per_view_rms_px,
-                       "std_fx_px": intr_res.std_fx_px, "std_fy_px": intr_res.std_fy_px},
-        "T_bin_cam": {"rms_px": ext.rms_px, "depth_rms_m": ext.depth_rms_m,
-                      "corners_only_vs_refined_mm_deg": list(frames.astuple(frames.pose_error(ext.T_bin_cam_pnp, ext.T_bin_cam)))},
-        "T_base_cam": res_he,
-    }
+    residuals = _residuals(intr_res, ext, he, cap.T_base_bin)
     inputs = {
         "command": command or f"python -m calibration.run --captures {folder} --out {out}", "captures": str(folder),
         "captures_source": cap.source,
