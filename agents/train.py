@@ -24,6 +24,7 @@ import dataclasses
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -73,6 +74,7 @@ class Args:
     noise_mode: str = "literal"  # teacher: how a shifted decision is executed (agents.heuristics.NOISE_MODES; paper: inside)
     teacher: str = ""  # student: path to a teacher (or student) checkpoint whose critic initialises ours
     init: str = ""  # ppo / student: a checkpoint whose actor and critic start this run (fine-tuning); fresh optimiser, step 0
+    init_continue: bool = False  # with --init: carry on from its step count and the logs/ beside it (same algo, env, rules); the optimiser still starts fresh
     width: int = 32  # conv channels of both nets
     hidden: int = 128  # critic MLP width
     arch: str = "unet"  # actor layout (agents.nets.ARCHS): unet | lite (faster, learns worse: docs/learning.md)
@@ -142,6 +144,8 @@ def parse_args(argv=None) -> Args:
         p.error(f"--init {args.init}: no such checkpoint file")
     if args.init and args.resume:
         p.error("--init and --resume exclude each other: --resume continues a run, --init starts one")
+    if args.init_continue and not args.init:
+        p.error("--init-continue carries on from an --init checkpoint's steps; add --init PATH or drop the flag")
     if args.backend not in ("direct", "process", "ray"):
         p.error(f"--backend {args.backend}: use direct, process or ray")
     if args.backend == "ray":
@@ -323,6 +327,20 @@ def git_commit() -> str:
         return "unknown"
 
 
+def _continue_from(init: dict, path: Path, args: Args, run_dir: Path) -> Path | None:
+    """Check that an --init-continue checkpoint is the same training (algo, env, rules) and not the run folder itself;
+    return the logs/ folder beside it, if there is one."""
+    same = {"kind": args.algo, "rules": args.rules}
+    diff = {k: init.get(k) for k, v in same.items() if init.get(k) != v}
+    if diff:
+        raise CheckpointError(f"--init-continue {path} is {diff}, this run {same}: continue only the same training, "
+                              f"or drop --init-continue to fine-tune from step 0")
+    if path.resolve().parent == run_dir.resolve():
+        raise CheckpointError(f"--init-continue {path} is inside --run-dir {run_dir}; use --resume there, or pick another --run-dir")
+    logs = path.parent / "logs"
+    return logs if logs.is_dir() else None
+
+
 def truncate_logs(log_dir: Path, step: int):
     """Drop CSV rows logged after `step` (written after the checkpoint a resume starts from).
 
@@ -449,6 +467,7 @@ def train(args: Args, env_factory=None) -> dict:
 
     state = {"step": 0, "iteration": 0, "wall_s": 0.0, "eval_su": None, "best_eval_su": None, "stage_s": {}}
     resumed = None
+    init_logs = None
     if args.resume:
         if not ckpt_path.is_file():
             raise CheckpointError(f"--resume: no checkpoint at {ckpt_path}; start without --resume")
@@ -468,6 +487,9 @@ def train(args: Args, env_factory=None) -> dict:
             raise CheckpointError(f"--init {args.init} has nets {cfg}; pass {flags}")
         actor_net.load_state_dict(init["actor"])
         critic_net.load_state_dict(init["critic"])
+        if args.init_continue:
+            init_logs = _continue_from(init, Path(args.init), args, run_dir)
+            state.update({k: init[k] for k in state if k in init})
     elif args.algo == "student":
         teacher = load_checkpoint(args.teacher, args.env)
         t_rules = {"default": "literal"}.get(teacher.get("rules", "default"), teacher.get("rules", "default"))
@@ -539,7 +561,9 @@ def train(args: Args, env_factory=None) -> dict:
         push = collector.update_policy_weights_
 
     exp = "logs"
-    if resumed is not None:
+    if args.init_continue and init_logs is not None and not (run_dir / exp).exists():
+        shutil.copytree(init_logs, run_dir / exp)  # the curve goes on from the checkpoint's own logs
+    if resumed is not None or args.init_continue:
         truncate_logs(run_dir / exp, state["step"])
     logger = CSVLogger(exp_name=exp, log_dir=str(run_dir))
     run_dir.mkdir(parents=True, exist_ok=True)
