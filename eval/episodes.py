@@ -54,6 +54,21 @@ class Setup:
     buffer: int = 0
     lookahead: int = 0          # learned policies: agents.lookahead.CriticLookahead over this many candidates; 0 = off
     opening: bool = False       # twin.perception.Perception(opening=...): 2x2 opening of the perceived levels
+    track_bin: bool = False     # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the bin's rim in every frame
+
+
+def make_perception(setup: Setup):
+    """A fresh perception for one episode (it may carry state from frame to frame): the setup's calibration, its
+    opening, and the rim tracker (twin.bin_pose.TrackingPerception) when setup.track_bin."""
+    from twin.heightmap import CellRule
+    from twin.perception import Perception
+
+    rule = CellRule.from_box_set(setup.grid_set)
+    if setup.track_bin:
+        from twin.bin_pose import TrackingPerception
+
+        return TrackingPerception(setup.calibration, rule, opening=setup.opening)
+    return Perception(setup.calibration, rule, opening=setup.opening)
 
 
 def episode_sequence(setup: Setup, episode: int) -> list[int]:
@@ -135,6 +150,8 @@ class EpisodeResult:
     steps: list[StepRecord] = field(default_factory=list)
     wall_s: float = 0.0
     end_detail: str = ""  # no_feasible: whether the true map still had room, and how the perceived map differed
+    bin_corrections: int = 0  # --track-bin: frames in which the rim fit re-aimed perception
+    bin_shift_mm: tuple | None = None  # --track-bin: the episode's last rim fit relative to the start calibration (x, y, z) [mm]
 
     @property
     def gap(self) -> float:
@@ -385,16 +402,15 @@ def kinematic_chain(tw) -> list[int]:
 
 def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: Recorder,
                 perception=None, bar=None, observer=None) -> EpisodeResult:
-    """One episode of `policy` in a fresh twin; perception defaults to the setup's calibration.
+    """One episode of `policy` in a fresh twin; perception defaults to make_perception(setup).
 
     observer: called as observer(depth, perceived, twin) after every frame perceived, or None.
     """
     from agents.engine import PackingBatch
     from agents.grid import feasibility_mask
     from twin.camera import CameraRenderer
-    from twin.heightmap import CellRule
     from twin.noise import apply_noise
-    from twin.perception import CameraFailure, Perception
+    from twin.perception import CameraFailure
     from twin.task import PackingTwin
 
     t_ep = time.perf_counter()
@@ -405,8 +421,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     twin_seed, noise_seed = episode_seeds(setup.seed, episode)
     tw = PackingTwin(setup.twin_set, seed=twin_seed, max_boxes=setup.max_boxes, sequence=seq)
     rng = np.random.default_rng(noise_seed)
-    rule = CellRule.from_box_set(gs)
-    perception = perception or Perception(setup.calibration, rule, opening=setup.opening)
+    perception = perception or make_perception(setup)
     cam = CameraRenderer(tw.m, tw.h.camera)
     rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if recorder.on else None
     # the decision batch (perceived map) and the planned replay (true grid), both on episode `episode`
@@ -554,8 +569,18 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     top_plan = max(int(plan.heightmap.max()), 1)
     comp_exec, comp_plan = su_c * H / top_true, float(plan.su[0]) * H / top_plan
     placements = sum(1 for s in steps if s.outcome != "infeasible_action")  # physical attempts
+    corrections, shift = getattr(perception, "corrections", 0), None
+    if corrections:
+        shift = tuple(round(float(v) * 1e3, 2) for v in _bin_shift(setup.calibration.T_bin_cam, perception.calibration.T_bin_cam, gs))
     return EpisodeResult(policy_name, episode, end, su_c, su_mm, float(plan.su[0]), n_rest, placements, comp_exec,
-                         comp_plan, steps, time.perf_counter() - t_ep, end_detail)
+                         comp_plan, steps, time.perf_counter() - t_ep, end_detail, corrections, shift)
+
+
+def _bin_shift(T_from: np.ndarray, T_to: np.ndarray, gs) -> np.ndarray:
+    """How far [m] the bin's floor centre moved between two T_bin_cam (bin frame of T_from)."""
+    c = gs.cell_mm / 1000.0
+    mid = np.array([gs.bin_size[0] * c / 2, gs.bin_size[1] * c / 2, 0.0, 1.0])
+    return (T_to @ np.linalg.inv(T_from) @ mid)[:3] - mid[:3]
 
 
 # ---------------------------------------------------------------------------- summary
@@ -590,6 +615,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "hm_within1": float(np.mean([s.hm_within1 for s in placed])) * 100 if placed else float("nan"),
         "wall_per_box_s": float(np.mean([s.wall_s for s in steps])) if steps else float("nan"),
         "motion_wall_per_box_s": float(np.mean([s.motion_wall_s for s in steps])) if steps else float("nan"),
+        "bin_corrected_episodes": sum(1 for r in results if r.bin_corrections),
     }
 
 
@@ -636,7 +662,8 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening")
+RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
+               "track_bin")
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -655,7 +682,8 @@ def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
 
 def episode_from_dict(d: dict) -> EpisodeResult:
     steps = [StepRecord(**{**st, "action": None if st["action"] is None else tuple(st["action"])}) for st in d["steps"]]
-    return EpisodeResult(**{**d, "steps": steps})
+    shift = d.get("bin_shift_mm")
+    return EpisodeResult(**{**d, "steps": steps, "bin_shift_mm": None if shift is None else tuple(shift)})
 
 
 def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
@@ -739,7 +767,7 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
-                 args.lookahead, args.opening == "on")
+                 args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on")
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

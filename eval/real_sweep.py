@@ -50,9 +50,7 @@ def sweep(args) -> dict:
     from tqdm import tqdm
 
     from calibration.sensitivity import perturb
-    from twin.heightmap import CellRule
     from twin.noise import load_noise
-    from twin.perception import Calibration, Perception
 
     kind = args.sweep
     pts = points(kind)
@@ -63,23 +61,20 @@ def sweep(args) -> dict:
            "noise": setup.noise_name, "calibration": setup.calibration.path, "max_boxes": setup.max_boxes,
            "policies": {}, "rows": []}
     names = resolve_policies(args, setup, cache, doc)
-    rule = CellRule.from_box_set(setup.grid_set)
     doc["workers"] = args.workers
+    doc["track_bin"] = setup.track_bin
     t0 = time.perf_counter()
     jobs, cells = [], []
     for p in pts:
         if kind == "noise":
             s = replace(setup, noise=load_noise(p[0]), noise_name=p[0])
-            cal = setup.calibration
-        else:
-            s = setup
+        else:  # perception (and the rim tracker, with --track-bin) starts from the perturbed T_bin_cam
             T = setup.calibration.T_bin_cam if p[0] == "none" else perturb(setup.calibration.T_bin_cam, p[0], p[1])
-            cal = Calibration(setup.calibration.intrinsics, T)
-        per = Perception(cal, rule, opening=setup.opening)
+            s = replace(setup, calibration=replace(setup.calibration, T_bin_cam=T))
         for n in names:
             cells.append((p, n))
             ck = args.checkpoint if n in LEARNED_POLICIES else None
-            jobs += [(s, n, e, ck, args.device, False, per) for e in range(args.episodes)]
+            jobs += [(s, n, e, ck, args.device, False) for e in range(args.episodes)]
     with tqdm(total=len(jobs), desc=f"sweep {kind}", unit="ep", file=sys.stderr, disable=args.quiet or None) as bar:
         stream = job_stream(episode_job, jobs, args.workers, getattr(args, "ray_address", None), env=worker_env())
         for p, n in cells:
@@ -90,7 +85,8 @@ def sweep(args) -> dict:
             sm = summarise(res)
             doc["rows"].append({"point": label(kind, p), "kind": p[0], "amount": p[1], "policy": n,
                                 **{k: sm[k] for k in ("exec_su", "planned_su", "gap", "success_rate", "boxes",
-                                                      "hm_within1", "median_pos_err_mm", "outcomes", "ends")}})
+                                                      "hm_within1", "median_pos_err_mm", "outcomes", "ends",
+                                                      "bin_corrected_episodes")}})
     # the same policies on the grid alone (exact heightmaps): what perception noise and calibration error cost
     doc["grid"] = {n: grid_reference(n, setup, args, cache) for n in names}
     doc["wall_s"] = round(time.perf_counter() - t0, 1)
