@@ -59,6 +59,7 @@ class PlacementOptions:
     calibration: str | None = None         # boxtwin.calibration/1 file; None: assets/calibration/default.json
     max_boxes: int = 30                    # boxes per episode at most (the twin's slot pool)
     opening: bool = False                  # twin.perception 2x2 opening of the perceived levels
+    track_bin: bool = False                # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the rim every frame
     normalize_reward: bool = False
     include_depth: bool = False
     include_true_heightmap: bool = False
@@ -185,7 +186,13 @@ class PlacementEnv(dm_env.Environment):
         self.episode = e
         seq = episode_sequence(self.grid_set, self.seed, self.options.max_boxes, self.sku_of_cells, e)
         self.cell.reset(e, seq, self.seed)
-        self._perception = Perception(self.calibration, CellRule.from_box_set(self.grid_set), opening=self.options.opening)
+        rule = CellRule.from_box_set(self.grid_set)
+        if self.options.track_bin:
+            from twin.bin_pose import TrackingPerception
+
+            self._perception = TrackingPerception(self.calibration, rule, opening=self.options.opening)
+        else:
+            self._perception = Perception(self.calibration, rule, opening=self.options.opening)
         self._prior = None
         self._k = 0
         self._placed_volume = 0

@@ -217,3 +217,24 @@ def test_a_short_run_learns_beyond_random(tmp_path):
     rand = evaluate(uniform, load_box_set(zhao), 128, seed=10_000).su_mean
     assert rand == pytest.approx(0.294, abs=0.03)
     assert s["eval_su"] > rand + 0.05, (s["eval_su"], rand)
+
+
+def test_init_continue_carries_on_the_step_count_and_the_curve(tmp_path, capsys):
+    a = run("ppo", tmp_path / "a", "--total-steps", "256", "--eval-every", "1")
+    curve = (tmp_path / "a/logs/scalars/eval/su.csv").read_text().splitlines()
+    init = str(tmp_path / "a" / "checkpoint.pt")
+    b = run("ppo", tmp_path / "b", "--total-steps", "512", "--eval-every", "1", "--init", init, "--init-continue")
+    assert b["step"] >= 512 and b["step"] - a["step"] <= 384  # only what was left was trained
+    got = (tmp_path / "b/logs/scalars/eval/su.csv").read_text().splitlines()
+    assert got[: len(curve)] == curve and len(got) > len(curve)  # the curve goes on from the source's logs
+    assert [int(r.split(",")[0]) for r in got] == sorted(int(r.split(",")[0]) for r in got)
+    ck = train.load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert ck["step"] == b["step"] and ck["wall_s"] >= a["wall_s"]
+    for argv, needle in ((["ppo", *TINY, "--init-continue", "--run-dir", str(tmp_path / "c")], "--init PATH"),):
+        with pytest.raises(SystemExit):
+            train.main(argv)
+        assert needle in capsys.readouterr().err.strip().splitlines()[-1]
+    run("teacher", tmp_path / "t", "--total-steps", "0")
+    run("student", tmp_path / "s", "--total-steps", "0", "--teacher", str(tmp_path / "t" / "checkpoint.pt"))
+    with pytest.raises(train.CheckpointError, match="same training"):  # a ppo run cannot continue a student's steps
+        run("ppo", tmp_path / "d", "--total-steps", "512", "--init", str(tmp_path / "s" / "checkpoint.pt"), "--init-continue")
