@@ -222,9 +222,29 @@ def training_rules(ck: dict):
 CURVE_LOGS = ("eval/su.csv", "time/wall_s.csv")  # what eval.curves and eval.learners read from a run folder
 
 
+def seed_checkpoints(path: str | Path) -> list[Path]:
+    """The training seeds a shipped checkpoint was chosen from, as its card (<path>.json, key ``seeds``) lists them
+    (paths relative to the repository root, each a checkpoint file or a run folder); [] when the card lists none.
+    A listed seed that is missing is an error, not a smaller sample."""
+    card = Path(path).with_suffix(".json")
+    if not card.is_file():
+        return []
+    seeds = json.loads(card.read_text()).get("seeds") or []
+    root = Path(__file__).resolve().parent.parent
+    out = []
+    for s in seeds:
+        p = Path(s) if Path(s).is_absolute() else root / s
+        p = p / "checkpoint.pt" if p.is_dir() else p
+        if not p.is_file():
+            raise FileNotFoundError(f"{card}: seed checkpoint {s} is missing; restore it or drop it from 'seeds'")
+        out.append(p)
+    return out
+
+
 def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20_000, note: str = "",
-           logs: bool = False) -> dict:
-    """Strip a run checkpoint to weights + metadata, measure its SU, write <out> and <out>.json atomically."""
+           logs: bool = False, seeds: list[str] | None = None) -> dict:
+    """Strip a run checkpoint to weights + metadata, measure its SU, write <out> and <out>.json atomically.
+    seeds: the training seeds' checkpoints this one was chosen from, recorded in the card (seed_checkpoints)."""
     ck = load_checkpoint(src)
     small = {k: v for k, v in ck.items() if k not in ("optim", "rng")}
     for net in ("actor", "critic"):  # fp16 weights halve the shipped size; the card's SU is measured on them
@@ -237,6 +257,8 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         "teacher": ck.get("teacher"), "source": str(src), "note": note,
         "train_eval_su": ck.get("eval_su"), "best_train_eval_su": ck.get("best_eval_su"),
     }
+    if seeds:
+        card["seeds"] = [str(s) for s in seeds]
     agent = LearnedAgent(small)
     targs = ck.get("args", {})
     rules = training_rules(ck)
@@ -299,9 +321,15 @@ def main(argv=None):
     e.add_argument("--seed", type=int, default=20_000)
     e.add_argument("--note", default="", help="how the run actually went (stops, resumes), recorded in the card")
     e.add_argument("--logs", action="store_true", help="copy the run's curve logs (eval/su, time/wall_s) beside --out")
+    e.add_argument("--seeds", nargs="+", default=None, metavar="PATH",
+                   help="the training seeds' checkpoints (or run folders) this one was chosen from, recorded in the card; "
+                        "eval.tables then reports the learned cells across them")
     a = p.parse_args(argv)
+    for sp in a.seeds or []:
+        if not (Path(sp).is_file() or (Path(sp) / "checkpoint.pt").is_file()):
+            p.error(f"--seeds {sp}: no checkpoint file or run folder with checkpoint.pt there")
     try:
-        card = export(a.src, a.out, a.command, a.episodes, a.seed, a.note, a.logs)
+        card = export(a.src, a.out, a.command, a.episodes, a.seed, a.note, a.logs, a.seeds)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)

@@ -6,7 +6,10 @@
 Table I: SU of the heuristic, the noisy heuristic (max shift 3), plain RL (PPO) and H2RL (student),
 plus two classic baselines as references. Table II: H2RL with buffer control, k = 1..5 slots
 (agents.buffer). Every cell runs episodes 0..N-1 of the same seeded box streams (agents.stream),
-greedy actions under the env's feasibility mask. SU is mean +- standard error, in percent.
+greedy actions under the env's feasibility mask. SU is mean +- standard error, in percent, for one agent; where the
+shipped agent's card lists its training seeds (``seeds``), a learned cell evaluates every seed on the same episodes
+and reports the mean across seeds with a 95 % bootstrap interval, stratified over seeds and episodes
+(agents.stats.seed_interval).
 """
 from __future__ import annotations
 
@@ -31,8 +34,27 @@ ROWS_I = [("heuristic", "Heuristic"), ("noisy-heuristic", "Heuristic (noisy)"), 
 def _fmt(cell) -> str:
     if cell is None:
         return "n/a"
+    if isinstance(cell, dict):  # across training seeds
+        return f"{100 * cell['mean']:.2f} [{100 * cell['low']:.2f}, {100 * cell['high']:.2f}] ({cell['seeds']} seeds)"
     m, s = cell
     return f"{100 * m:.2f} ± {100 * s:.2f}"
+
+
+def _across_seeds(per_seed: list[list[float]]) -> dict:
+    from agents.stats import seed_interval
+
+    iv = seed_interval(per_seed)
+    return {"mean": iv.value, "low": iv.low, "high": iv.high, "seeds": len(per_seed),
+            "per_seed": [sum(v) / len(v) for v in per_seed]}
+
+
+def _agents(env: str, key: str, path: Path):
+    """The agents of a learned cell: every training seed the shipped card lists (agents.learned.seed_checkpoints),
+    else the shipped one."""
+    from agents import learned
+
+    paths = learned.seed_checkpoints(path) or [path]
+    return [learned.load_agent(env, key, checkpoint=p) for p in paths]
 
 
 def _ckpt(env: str, key: str, ruleset: str, checkpoint_dir: Path | None):
@@ -46,7 +68,6 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
             progress: bool = True, trace=None) -> dict:
     """Run every cell under each rule set; learned agents come from `checkpoint_dir` (default: agents/checkpoints).
     trace: a callable given each Table I episode's record (agents.evaluate's trace) with ``rules`` and ``policy``."""
-    from agents import learned
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
     from agents.evaluate import tagged
@@ -70,14 +91,18 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                         continue
                     if borrowed:
                         out["borrowed"].append(f"{env}/{key}")
-                    policy = learned.load_agent(env, key, checkpoint=path)
+                    policies = _agents(env, key, path)
                     card = path.with_suffix(".json")
                     if card.is_file():
                         res["cards"][path.name] = json.loads(card.read_text())
                 else:
-                    policy = make_policy(key, bs, seed=seed, reading=rs.reading)
-                r = evaluate(policy, bs, episodes, seed=seed, rules=rs.rules, trace=tagged(trace, rules=rsn, policy=key))
-                out["table1"][env][key] = r.metric(rs.su_metric)
+                    policies = [make_policy(key, bs, seed=seed, reading=rs.reading)]
+                rs_ = [evaluate(pol, bs, episodes, seed=seed, rules=rs.rules,
+                                trace=tagged(trace, rules=rsn, policy=key) if i == 0 else None) for i, pol in enumerate(policies)]
+                if len(rs_) > 1:
+                    out["table1"][env][key] = _across_seeds([r.su if rs.su_metric == "volume" else r.compactness for r in rs_])
+                else:
+                    out["table1"][env][key] = rs_[0].metric(rs.su_metric)
                 if progress:
                     print(f"[tables] {rsn} {env} {key}: {_fmt(out['table1'][env][key])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
             path, borrowed = _ckpt(env, "h2rl", rsn, checkpoint_dir)
@@ -86,8 +111,9 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                     out["table2"][env][k] = None
                     continue
                 t0 = time.perf_counter()
-                agent = learned.load_agent(env, "h2rl", checkpoint=path)
-                out["table2"][env][k] = mean_sem(evaluate_buffer(agent, bs, k, episodes, seed, rules=rs.rules, su_metric=rs.su_metric))
+                per_seed = [evaluate_buffer(agent, bs, k, episodes, seed, rules=rs.rules, su_metric=rs.su_metric)
+                            for agent in _agents(env, "h2rl", path)]
+                out["table2"][env][k] = _across_seeds(per_seed) if len(per_seed) > 1 else mean_sem(per_seed[0])
                 if progress:
                     print(f"[tables] {rsn} {env} buffer-{k}: {_fmt(out['table2'][env][k])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return res
@@ -100,7 +126,8 @@ def markdown(res: dict) -> str:
         envs = list(r["table1"])
         dag = " (†: agent trained under the literal rules, evaluated here)" if r["borrowed"] else ""
         out += [f"### Rule set `{rsn}`: {r['note']}", "",
-                f"**Table I** — SU (%, {r['su_metric']}), {res['episodes']} episodes, seed {res['seed']}, mean ± s.e.; "
+                f"**Table I** — SU (%, {r['su_metric']}), {res['episodes']} episodes, seed {res['seed']}; one agent: "
+                f"mean ± s.e.; several training seeds: mean across seeds [95 % bootstrap interval]; "
                 f"paper: 100 episodes{dag}.", ""]
         out += ["| Method | " + " | ".join(f"{names.get(e, e)} ours | {names.get(e, e)} paper" for e in envs) + " |",
                 "|---" * (1 + 2 * len(envs)) + "|"]
@@ -177,7 +204,7 @@ def main(argv=None):
     try:
         with (JsonLines(a.trace) if a.trace else contextlib.nullcontext()) as tr:
             res = measure(a.envs, a.episodes, a.seed, a.buffers, ckdir, a.rulesets, trace=tr.write if tr else None)
-    except CheckpointError as err:
+    except (CheckpointError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)
     md = markdown(res)

@@ -11,8 +11,10 @@ from agents.nets import ActorNet, CriticNet, net_config
 from agents.train import CKPT_FORMAT, atomic_save
 
 
-def fake_checkpoint(path, env="env1", kind="student", bin_size=(20, 20, 20), actor=True, rules="default", support=0.9):
-    torch.manual_seed(0)
+def fake_checkpoint(path, env="env1", kind="student", bin_size=(20, 20, 20), actor=True, rules="default", support=0.9,
+                    seed=0):
+    torch.manual_seed(seed)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     a = ActorNet(bin_size) if actor else None
     c = CriticNet(bin_size)
     ck = {"format": CKPT_FORMAT, "kind": kind, "env": env, "rules": rules, "bin_size": list(bin_size),

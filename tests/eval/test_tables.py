@@ -53,3 +53,36 @@ def test_trace_writes_every_table1_episode(tmp_path, capsys):
     md = capsys.readouterr().out
     heur = md.split("| Heuristic | ")[1].split(" ± ")[0]
     assert float(heur) == pytest.approx(100 * sum(r["su"] for r in recs[:2]) / 2, abs=0.006)
+
+
+def test_cells_across_the_seeds_a_card_lists(tmp_path):
+    import json
+
+    from agents.boxes import load_box_set
+    from agents.evaluate import evaluate
+    from agents import learned
+
+    seeds = []
+    for k in (1, 2, 3):
+        fake_checkpoint(tmp_path / f"s{k}" / "checkpoint.pt", kind="student", seed=k)
+        seeds.append(str(tmp_path / f"s{k}"))
+    fake_checkpoint(tmp_path / "env1_student.pt", kind="student", seed=2)
+    fake_checkpoint(tmp_path / "env1_ppo.pt", kind="ppo")
+    (tmp_path / "env1_student.json").write_text(json.dumps({"seeds": seeds}))
+    res = tables.measure(["env1"], 6, 0, [1], tmp_path, rulesets=("literal",), progress=False)
+    cell = res["rulesets"]["literal"]["table1"]["env1"]["h2rl"]
+    bs = load_box_set("env1")
+    per = [sum(evaluate(learned.load_agent("env1", "h2rl", checkpoint=tmp_path / f"s{k}" / "checkpoint.pt"), bs, 6).su) / 6
+           for k in (1, 2, 3)]
+    assert cell["seeds"] == 3 and cell["per_seed"] == pytest.approx(per, abs=1e-12)
+    assert cell["mean"] == pytest.approx(sum(per) / 3) and cell["low"] <= cell["mean"] <= cell["high"]
+    assert len(set(round(v, 9) for v in per)) > 1  # three different agents, not one three times
+    t2 = res["rulesets"]["literal"]["table2"]["env1"][1]
+    assert t2["seeds"] == 3
+    ppo = res["rulesets"]["literal"]["table1"]["env1"]["ppo"]
+    assert isinstance(ppo, tuple) and len(ppo) == 2  # its card lists no seeds: one agent, mean and s.e.
+    md = tables.markdown(res)
+    assert "(3 seeds)" in md
+    (tmp_path / "env1_student.json").write_text(json.dumps({"seeds": seeds + [str(tmp_path / "gone")]}))
+    with pytest.raises(FileNotFoundError, match="gone"):
+        tables.measure(["env1"], 2, 0, [], tmp_path, rulesets=("literal",), progress=False)
