@@ -121,14 +121,24 @@ def render(results: Path = RESULTS) -> str:
         for r in doc["rulesets"].values():  # JSON keys are strings; the buffer sizes are ints
             r["table2"] = {e: {int(k): v for k, v in t.items()} for e, t in r["table2"].items()}
         out += ["## Tables I and II: the shipped agents", "", f"`{doc['command']}`", "",
-                "One agent per cell, the one the main job loads (`agents/checkpoints/`); the learned rows across three "
-                "training seeds, with intervals, are in the sections below.", "", tables.markdown(doc)]
+                "Rule rows: one run of the rule. Learned rows: the three training seeds the shipped agent was chosen from "
+                "(its card's `seeds`), mean across seeds with a 95 % bootstrap interval; a learned cell with mean ± s.e. "
+                "is one agent (no seeds listed). The main job loads the shipped agent (`agents/checkpoints/`).", "",
+                tables.markdown(doc)]
     for f in sorted(results.glob("real_sim_*.json")):
         from eval.episodes import format_table
 
         doc = _load(f)
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
+    for f in sorted(results.glob("real_sweep_*.json")):
+        from eval.real_sweep import format_table as sweep_table
+
+        doc = _load(f)
+        out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}",
+                "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
+                f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
+                "perception.", "", "```", sweep_table(doc), "```", ""]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
