@@ -68,6 +68,7 @@ class Args:
     vf_coef: float = 0.5
     feas_coef: float = 0.5
     inf_coef: float = 1.0  # weight of the policy's probability on infeasible actions (Zhao et al. 2021's E_inf)
+    feas_focus: float = 0.0  # feasibility BCE weighted by 1 + F * A * pi(a): exact where the policy acts (0: plain BCE)
     max_grad_norm: float = 1.0
     max_shift: int = 3  # teacher: the noisy heuristic's maximum shift in cells
     shift_min: int = 0  # teacher: its minimum shift (--rules paper: 1)
@@ -173,6 +174,8 @@ def parse_args(argv=None) -> Args:
     args.threads = args.threads or os.cpu_count() or 1
     if args.bf16 is None:
         args.bf16 = args.device.startswith("cuda") or cpu_has_bf16()
+    if args.feas_focus < 0:
+        p.error(f"--feas-focus {args.feas_focus}: give a weight >= 0 (0: plain BCE)")
     if args.minibatch < 1 or args.num_envs < 1 or args.rollout_len < 1:
         p.error("--minibatch, --num-envs and --rollout-len must be >= 1")
     from agents.boxes import BoxSetError, load_box_set
@@ -401,34 +404,53 @@ def make_loss(actor, critic, args: Args):
 
     class FeasibilityPPOLoss(ClipPPOLoss):
         """ClipPPOLoss + BCE of the actor's feasibility head against the env mask + the policy's probability on
-        infeasible actions, from the same forward pass."""
+        infeasible actions, from the same forward pass (read with a torch forward hook on the ActorNet, so no
+        TorchRL internals are overridden).
 
-        def _get_cur_log_prob(self, tensordict, params=None):
-            out = super()._get_cur_log_prob(tensordict, params)
-            if params is None:
-                self._feas_td = tensordict  # holds feas_logits from this actor pass
-            return out
+        feas_focus F weighs each action's BCE term by 1 + F * A * pi(a) (pi: the policy's softmax, detached; A:
+        the action count), so the head is most exact where the policy puts its mass: a wrong "feasible" there
+        is what ends an episode under the predicted mask."""
+
+        def __init__(self, *a, feas_focus: float = 0.0, **kw):
+            super().__init__(*a, **kw)
+            self.feas_focus = float(feas_focus)
+            self._out = None
+            nets = [m for m in self.actor_network.modules() if isinstance(m, ActorNet)]
+            if len(nets) != 1:
+                raise RuntimeError(f"the actor holds {len(nets)} ActorNet modules, expected one")
+            nets[0].register_forward_hook(self._keep)
+
+        def _keep(self, module, inputs, output):
+            self._out = output  # (logits, feas_logits) of the latest actor pass
 
         def forward(self, tensordict):
+            self._out = None
             td_out = super().forward(tensordict)
-            logits = self._feas_td.get("feas_logits")
+            if self._out is None:
+                raise RuntimeError("the PPO loss did not run the actor; cannot read the feasibility head")
+            logits_pi, logits = self._out
             target = tensordict.get("action_mask").to(logits.dtype)
-            td_out.set("loss_feasibility", nn.functional.binary_cross_entropy_with_logits(logits, target))
+            p = torch.softmax(logits_pi.float(), -1)
+            if self.feas_focus > 0:
+                w = 1.0 + self.feas_focus * p.shape[-1] * p.detach()
+                bce = nn.functional.binary_cross_entropy_with_logits(logits, target, reduction="none")
+                td_out.set("loss_feasibility", (w * bce).sum() / w.sum())
+            else:
+                td_out.set("loss_feasibility", nn.functional.binary_cross_entropy_with_logits(logits, target))
             # E_inf: the unmasked policy's probability on infeasible actions. Driving it to ~0 is what lets the
             # feasibility head's prediction, not the env, block actions at decision time.
-            p = torch.softmax(self._feas_td.get("logits").float(), -1)
             td_out.set("loss_infeasible", (p * (1.0 - target.float())).sum(-1).mean())
             with torch.no_grad():
                 pred_inf, true_inf = logits < 0, target < 0.5
                 tp = (pred_inf & true_inf).sum()
                 td_out.set("feas_precision", tp / pred_inf.sum().clamp_min(1))
                 td_out.set("feas_recall", tp / true_inf.sum().clamp_min(1))
-            self._feas_td = None
+            self._out = None
             return td_out
 
     return FeasibilityPPOLoss(
         actor, critic, clip_epsilon=args.clip, entropy_coeff=args.ent_coef, critic_coeff=args.vf_coef,
-        loss_critic_type="smooth_l1", normalize_advantage=True,
+        loss_critic_type="smooth_l1", normalize_advantage=True, feas_focus=args.feas_focus,
     )
 
 

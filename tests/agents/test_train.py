@@ -238,3 +238,18 @@ def test_init_continue_carries_on_the_step_count_and_the_curve(tmp_path, capsys)
     run("student", tmp_path / "s", "--total-steps", "0", "--teacher", str(tmp_path / "t" / "checkpoint.pt"))
     with pytest.raises(train.CheckpointError, match="same training"):  # a ppo run cannot continue a student's steps
         run("ppo", tmp_path / "d", "--total-steps", "512", "--init", str(tmp_path / "s" / "checkpoint.pt"), "--init-continue")
+
+
+def test_feas_focus_reweights_only_the_feasibility_loss(tmp_path, capsys):
+    """F > 0 changes the feasibility term and so the update; the loss stays finite and positive."""
+    plain = run("ppo", tmp_path / "a", "--total-steps", "128", "--eval-every", "0")
+    focus = run("ppo", tmp_path / "b", "--total-steps", "128", "--eval-every", "0", "--feas-focus", "10")
+    assert plain["step"] == focus["step"]
+    rd = lambda d, n: [float(r[1]) for r in csv.reader(open(tmp_path / d / "logs/scalars" / f"{n}.csv"))]  # noqa: E731
+    assert rd("a", "loss/feasibility") != rd("b", "loss/feasibility")
+    assert all(v == v and v > 0 for v in rd("b", "loss/feasibility"))
+    a, b = (train.load_checkpoint(tmp_path / d / "checkpoint.pt") for d in "ab")
+    assert not torch.equal(a["actor"]["head.weight"], b["actor"]["head.weight"])
+    with pytest.raises(SystemExit):
+        train.main(["ppo", *TINY, "--feas-focus", "-1", "--run-dir", str(tmp_path / "c")])
+    assert ">= 0" in capsys.readouterr().err.strip().splitlines()[-1]
