@@ -44,7 +44,8 @@ def collect(episodes: int, seed: int, policies: list[str], quiet: bool) -> list[
     recorder = rs.Recorder(None)
     for name in policies:
         for e in range(episodes):
-            def observer(depth, _seen, tw, name=name, e=e):
+            def observer(depth, _seen, cell, name=name, e=e):
+                tw = cell.twin
                 W, L, _ = setup.grid_set.bin_size
                 geoms = [int(tw.h.box_geom[s]) for s in tw.placed]
                 h = (true_heightmap_from_physics(tw.m, tw.d, rule, geoms=geoms).height_m if geoms

@@ -22,7 +22,7 @@ from agents.boxes import BoxSet, BoxSetError, load_box_set
 from agents.plugin import PluginError, is_plugin
 from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
-from twin.episode import FATAL, episode_seeds, executed_su, twin_catalogue
+from twin.episode import FATAL, twin_catalogue
 from twin.episode import episode_sequence as twin_episode_sequence
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
@@ -265,22 +265,19 @@ class Recorder:
         for kind, data in tape.calls:
             self._emit(kind, **data)
 
-    # -- what is read from the twin
-    def bin(self, tw):
-        if not self.on:
-            return
-        W, L, H = tw.box_set.bin_size
-        c = tw.c
-        centre = tw.bin_origin + np.array([W * c / 2, L * c / 2, H * c / 2])
-        self._emit("bin", centre=centre, half=[W * c / 2, L * c / 2, H * c / 2])
+    # -- what is read from the cell (twin.cell.Cell: bin_box, arm, contents)
+    def bin(self, cell):
+        box = cell.bin_box() if self.on else None
+        if box is not None:
+            self._emit("bin", centre=box[0], half=box[1])
 
-    def motion(self, policy: str, tw, chain: list[int]):
+    def motion(self, policy: str, cell):
         """The arm (and the box it holds) during a move, on the `sim_time` timeline [s]."""
-        held, box = tw.suction.held, None
-        if held is not None:
-            g = tw.h.box_geom[held]
-            box = (tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]))
-        self._emit("motion", policy=policy, t=float(tw.d.time), pts=np.array([tw.d.xpos[b] for b in chain]), held=box)
+        a = cell.arm()
+        if a is None:
+            return
+        held = None if a.held is None else (a.held.centre, a.held.half, _quat(a.held.rotation))
+        self._emit("motion", policy=policy, t=a.time, pts=a.joints, held=held)
 
     def end_episode(self, policy: str, sim_time: float, episode: int = -1, end: str = "", detail: str = "",
                     exec_su: float = float("nan"), planned_su: float = float("nan")):
@@ -292,17 +289,16 @@ class Recorder:
         if self.on:
             self.rec.send_blueprint(blueprint(policies))
 
-    def step(self, policy: str, episode: int, tw, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku,
+    def step(self, policy: str, episode: int, cell, rgb, depth, perceived, true_hm, tcp_path, action, sku,
              plan_centre, plan_half, rec: StepRecord, su: float, planned: float):
         if not self.on:
             return
-        boxes = []
-        for s in tw.placed:
-            g = tw.h.box_geom[s]
-            boxes.append((tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), _quat(tw.d.geom_xmat[g]), tw.sku(s).sku))
+        boxes = [(b.centre, b.half, _quat(b.rotation), b.label) for b in cell.contents()]
+        a = cell.arm()
         self._emit("step", policy=policy, episode=episode, rgb=rgb, depth=np.asarray(depth), perceived=np.asarray(perceived),
-                   true_hm=np.asarray(true_hm), chain=chain, tcp_path=tcp_path, action=action, sku=sku,
-                   plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su, planned=planned, boxes=boxes)
+                   true_hm=None if true_hm is None else np.asarray(true_hm), chain=None if a is None else a.joints,
+                   tcp_path=tcp_path, action=action, sku=sku, plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su,
+                   planned=planned, boxes=boxes)
 
     # -- what is logged
     def _log_bin(self, centre, half):
@@ -341,18 +337,20 @@ class Recorder:
             R.log(f"{p}/camera/rgb", rr.Image(rgb).compress(jpeg_quality=85))
         # 16-bit millimetres, as the D435i streams it (0 = hole)
         R.log(f"{p}/camera/depth", rr.DepthImage(np.round(depth * 1000.0).astype(np.uint16), meter=1000.0))
-        top = max(int(np.max(true_hm)), int(np.max(perceived)), 1)
+        top = max(int(np.max(perceived)) if true_hm is None else max(int(np.max(true_hm)), int(np.max(perceived))), 1)
         R.log(f"{p}/heightmap/perceived", rr.Image(_colour_map(perceived, 0, top, "viridis")))
-        R.log(f"{p}/heightmap/true", rr.Image(_colour_map(true_hm, 0, top, "viridis")))
-        R.log(f"{p}/heightmap/difference", rr.Image(_colour_map(np.asarray(perceived, float) - true_hm, -3, 3, "RdBu_r")))
+        if true_hm is not None:  # a cell that knows the truth (the twin)
+            R.log(f"{p}/heightmap/true", rr.Image(_colour_map(true_hm, 0, top, "viridis")))
+            R.log(f"{p}/heightmap/difference", rr.Image(_colour_map(np.asarray(perceived, float) - true_hm, -3, 3, "RdBu_r")))
         if boxes:
             centres, halves, quats, labels = (list(v) for v in zip(*boxes))
             R.log(f"{p}/world/boxes", rr.Boxes3D(centers=centres, half_sizes=halves, quaternions=quats, labels=labels,
                                                  fill_mode="solid"))
         else:
             R.log(f"{p}/world/boxes", rr.Clear(recursive=False))
-        R.log(f"{p}/world/robot/links", _links(rr, chain))
-        R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.035, colors=[[60, 60, 70]]))
+        if chain is not None:
+            R.log(f"{p}/world/robot/links", _links(rr, chain))
+            R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.035, colors=[[60, 60, 70]]))
         if len(tcp_path) > 1:
             R.log(f"{p}/world/tcp_path", rr.LineStrips3D([tcp_path], colors=[[230, 120, 20]], radii=0.002))
         if plan_centre is not None:
@@ -391,39 +389,28 @@ class Tape(Recorder):
 
 
 # ---------------------------------------------------------------------------- the episode
-def kinematic_chain(tw) -> list[int]:
-    """Body ids from the robot base to the suction cup."""
-    b, chain = int(tw.h.cup_body), []
-    while b:
-        chain.append(b)
-        b = int(tw.m.body_parentid[b])
-    return chain[::-1]
-
-
 def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: Recorder,
-                perception=None, bar=None, observer=None) -> EpisodeResult:
-    """One episode of `policy` in a fresh twin; perception defaults to make_perception(setup).
+                perception=None, bar=None, observer=None, cell=None) -> EpisodeResult:
+    """One episode of `policy` in `cell` (a twin.cell.Cell; default: a fresh twin, twin.cell.TwinCell): sense,
+    decide, execute, record. perception defaults to make_perception(setup).
 
-    observer: called as observer(depth, perceived, twin) after every frame perceived, or None.
+    observer: called as observer(depth, perceived, cell) after every frame perceived, or None.
     """
     from agents.engine import PackingBatch
     from agents.grid import feasibility_mask
-    from twin.camera import CameraRenderer
-    from twin.noise import apply_noise
+    from twin.cell import CellEnd, TwinCell
     from twin.perception import CameraFailure
-    from twin.task import PackingTwin
 
     t_ep = time.perf_counter()
     gs = setup.grid_set
     W, L, H = gs.bin_size
     rules = setup.ruleset.rules
     seq = episode_sequence(setup, episode)
-    twin_seed, noise_seed = episode_seeds(setup.seed, episode)
-    tw = PackingTwin(setup.twin_set, seed=twin_seed, max_boxes=setup.max_boxes, sequence=seq)
-    rng = np.random.default_rng(noise_seed)
+    own_cell = cell is None
+    if own_cell:
+        cell = TwinCell(setup.twin_set, setup.calibration, setup.noise, setup.max_boxes, rgb=recorder.on)
+    cell.reset(episode, seq, setup.seed)
     perception = perception or make_perception(setup)
-    cam = CameraRenderer(tw.m, tw.h.camera)
-    rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if recorder.on else None
     # the decision batch (perceived map) and the planned replay (true grid), both on episode `episode`
     buf = setup.buffer
     dec = PackingBatch(gs, 1, seed=setup.seed, rules=setup.ruleset.rules)
@@ -432,24 +419,27 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
         b.next_episode = episode
         b.reset()
     plan_alive = True
-    chain = kinematic_chain(tw)
     tcp_path: list[np.ndarray] = []
     every = [0]
 
-    def on_step(d):  # TCP path every 5 physics steps (10 ms), the arm every 50 (100 ms)
+    def on_motion():  # TCP path every 5 physics steps (10 ms), the arm every 50 (100 ms)
         every[0] += 1
         if every[0] % 5 == 0:
-            tcp_path.append(d.site_xpos[tw.h.tcp].copy())
+            tcp_path.append(cell.arm().tcp)
         if every[0] % 50 == 0:
-            recorder.motion(policy_name, tw, chain)
+            recorder.motion(policy_name, cell)
 
-    tw.exec.on_step = on_step if recorder.on else None
-    recorder.bin(tw)
+    cell.on_motion = on_motion if recorder.on and cell.arm() is not None else None
+    recorder.bin(cell)
+    sku_of = lambda slot: cell.box_set.skus[seq[slot]]  # noqa: E731  (arrival slot -> SKU)
     steps: list[StepRecord] = []
     end, end_detail = "max_boxes", ""
+    true_hm = None
 
     def why_full(perceived, true_hm, cand_cells) -> str:
         """No candidate fits the perceived map: does one fit the true map (perception ended the episode)?"""
+        if true_hm is None:
+            return "the cell knows no true map"
         t = torch.from_numpy(true_hm)[None].expand(len(cand_cells), W, L)
         n = int(feasibility_mask(t, cand_cells, H, rules).sum())
         diff = perceived - true_hm
@@ -459,14 +449,14 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     last = [None]  # the previous frame's perception: a hole keeps the height last seen there
 
     def sense():
-        depth = apply_noise(cam.depth(tw.d), cam.intrinsics, setup.noise, rng)
-        last[0] = perception(depth, prior=last[0])
+        frame = cell.observe()
+        last[0] = perception(frame.depth, prior=last[0])
         if observer is not None:
-            observer(depth, last[0], tw)
-        return depth, last[0].heightmap, tw.true_heightmap(), rgb_cam.rgb(tw.d) if rgb_cam is not None else None
+            observer(frame.depth, last[0], cell)
+        return frame.depth, last[0].heightmap, cell.true_heightmap(), frame.rgb
 
     # buffer (logical: waiting boxes are not simulated; the chosen one arrives at the pick station). Slot i of
-    # the twin is arrival i; current / waiting slots mirror agents.engine.PackingBatch's buffer bookkeeping.
+    # the cell is arrival i; current / waiting slots mirror agents.engine.PackingBatch's buffer bookkeeping.
     cur, waiting, next_arrival = 0, list(range(1, buf + 1)), buf + 1
     try:
         for k in range(setup.max_boxes):
@@ -476,16 +466,14 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 if max([cur] + waiting) >= setup.max_boxes:
                     break  # slot pool used up: end = max_boxes
                 # the arm waits over the pick station, out of the camera's view; perceive, then the critic picks a candidate
-                p_now, yaw_now = tw.exec.tcp_target_now()
-                site = tw.d.site_xpos[tw.h.pick_site]
-                if tw.exec.move((site[0], site[1], p_now[2]), yaw_now, tw.motion.tool_speed) == "ik_failed":
-                    steps.append(StepRecord(k, tw.sku(cur).sku, None, "ik_failed", wall_s=time.perf_counter() - t0,
+                if cell.clear_view() is not None:
+                    steps.append(StepRecord(k, sku_of(cur).sku, None, "ik_failed", wall_s=time.perf_counter() - t0,
                                             detail="move clear of the camera"))
                     end = "ik_failed"
                     break
                 depth, perceived, true_hm, rgb = sense()
                 cands = [cur] + waiting
-                cand_cells = torch.tensor([tw.sku(sl).cells for sl in cands], dtype=torch.long)
+                cand_cells = torch.tensor([sku_of(sl).cells for sl in cands], dtype=torch.long)
                 hm = torch.from_numpy(np.clip(perceived, 0, H))[None]
                 fits = feasibility_mask(hm.expand(len(cands), W, L), cand_cells, H, rules).flatten(1).any(1)
                 if not bool(fits.any()):
@@ -499,15 +487,13 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                     cur, waiting[j - 1] = waiting[j - 1], cur
                 if plan_alive:
                     plan.select(torch.tensor([j]))
-                slot = tw.task.present_box(tw.m, tw.d, tw.rng, slot=cur)
-                tw.current = slot
+                sku = cell.present(slot=cur)
             else:
-                slot = tw.present_next()
-            sku = tw.sku(slot)
+                sku = cell.present()
             cells = torch.tensor([sku.cells], dtype=torch.long)
             if plan_alive and not torch.equal(plan.box[0], cells[0]):
-                raise RuntimeError(f"twin box {sku.cells} differs from the grid's box {plan.box[0].tolist()} at step {k}")
-            fail = tw.pick()
+                raise RuntimeError(f"cell box {sku.cells} differs from the grid's box {plan.box[0].tolist()} at step {k}")
+            fail = cell.pick()
             if fail is not None:
                 steps.append(StepRecord(k, sku.sku, None, fail.outcome.value, wall_s=time.perf_counter() - t0,
                                         motion_wall_s=fail.wall_time, detail=fail.detail))
@@ -530,7 +516,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 break
             wp, lp = (sku.cells[1], sku.cells[0]) if r else (sku.cells[0], sku.cells[1])
             sup = int(perceived[x:x + wp, y:y + lp].max())
-            res = tw.place((r, x, y), support_cells=sup)
+            res = cell.execute((r, x, y), support_cells=sup).result
             if buf:
                 cur, next_arrival = next_arrival, next_arrival + 1
             grid_ok = None
@@ -538,16 +524,18 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 sr = plan.step(torch.tensor([[r, x, y]]))
                 grid_ok = bool(sr.feasible[0])
                 plan_alive = not bool(sr.terminated[0])
+            exact, within1 = ((float("nan"), float("nan")) if true_hm is None else
+                              (float(np.mean(perceived == true_hm)), float(np.mean(np.abs(perceived - true_hm) <= 1))))
             rec = StepRecord(k, sku.sku, (r, x, y), res.outcome.value, res.pos_err_mm, res.yaw_err_deg, res.tilt_deg,
-                             res.z_err_mm, float(np.mean(perceived == true_hm)), float(np.mean(np.abs(perceived - true_hm) <= 1)),
-                             grid_ok, 0.0, res.wall_time, res.detail, support=sup)
+                             res.z_err_mm, exact, within1, grid_ok, 0.0, res.wall_time, res.detail, support=sup)
             if recorder.on:
-                su_now = executed_su(tw)[0]
-                o, c = tw.bin_origin, tw.c
+                c = gs.cell_mm / 1000.0
+                box = cell.bin_box()
+                o = np.zeros(3) if box is None else box[0] - box[1]  # the bin's inner floor corner [m]
                 centre = o + np.array([(x + wp / 2) * c, (y + lp / 2) * c, (sup + sku.cells[2] / 2) * c])
-                recorder.step(policy_name, episode, tw, rgb, depth, perceived, true_hm,
-                              np.array([tw.d.xpos[b] for b in chain]), np.array(tcp_path), (r, x, y), sku.sku,
-                              centre, [wp * c / 2, lp * c / 2, sku.cells[2] * c / 2], rec, su_now, float(plan.su[0]))
+                recorder.step(policy_name, episode, cell, rgb, depth, perceived, true_hm, np.array(tcp_path), (r, x, y),
+                              sku.sku, centre, [wp * c / 2, lp * c / 2, sku.cells[2] * c / 2], rec, cell.packed().su,
+                              float(plan.su[0]))
             rec.wall_s = time.perf_counter() - t0
             steps.append(rec)
             if bar is not None:
@@ -557,17 +545,21 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 break
     except CameraFailure as e:  # a frame perception cannot read: the cell stops rather than plan on a guess
         end, end_detail = "camera_failed", str(e)
-    finally:
-        cam.close()
-        if rgb_cam is not None:
-            rgb_cam.close()
-    su_c, su_mm, n_rest = executed_su(tw)
+    except CellEnd as e:  # the cell cannot go on (a recording's end, an operator's stop)
+        end, end_detail = e.end, e.detail
+    packed = cell.packed()
+    su_c, su_mm, n_rest = packed.su, packed.su_mm3, packed.boxes
+    true_end = cell.true_heightmap()
+    arm = cell.arm()
+    if own_cell:
+        cell.close()
     if recorder.on:
-        recorder.end_episode(policy_name, float(tw.d.time), episode, end, end_detail, su_c, float(plan.su[0]))
+        recorder.end_episode(policy_name, arm.time if arm is not None else 0.0, episode, end, end_detail, su_c, float(plan.su[0]))
     # the paper reading's SU: placed volume / (W * L * stack height), from the true map and the replayed grid map
-    top_true = max(int(tw.true_heightmap().max()), 1)
+    top_true = None if true_end is None else max(int(true_end.max()), 1)
     top_plan = max(int(plan.heightmap.max()), 1)
-    comp_exec, comp_plan = su_c * H / top_true, float(plan.su[0]) * H / top_plan
+    comp_exec = float("nan") if top_true is None else su_c * H / top_true
+    comp_plan = float(plan.su[0]) * H / top_plan
     placements = sum(1 for s in steps if s.outcome != "infeasible_action")  # physical attempts
     corrections, shift = getattr(perception, "corrections", 0), None
     if corrections:

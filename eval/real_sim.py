@@ -39,14 +39,14 @@ from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
 from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            blueprint, build_policy, episode_from_dict, episode_job, episode_sequence, format_table,
-                           get_ruleset, git_commit, grid_episode, grid_reference, kinematic_chain, load_partial, make_setup,
+                           get_ruleset, git_commit, grid_episode, grid_reference, load_partial, make_setup,
                            resolve_policies, run_episode, summarise, trace_line, twin_catalogue, worker_env)
 
 # the command line is this module's own; the rest is eval.episodes', named here for callers of eval.real_sim
 __all__ = ["build_parser", "main", "run", "COLUMNS", "DEFAULT_EPISODES", "DEFAULT_MAX_BOXES", "DEFAULT_POLICIES", "DEFAULT_RRD",
            "DIGITS", "FATAL", "PAPER_ENV2R", "RESUME_KEYS", "EpisodeResult", "RealSimError", "Recorder", "Setup", "StepRecord",
            "Tape", "blueprint", "build_policy", "episode_from_dict", "episode_job", "episode_sequence", "format_table",
-           "get_ruleset", "git_commit", "grid_episode", "grid_reference", "kinematic_chain", "load_partial", "make_setup",
+           "get_ruleset", "git_commit", "grid_episode", "grid_reference", "load_partial", "make_setup",
            "resolve_policies", "run_episode", "summarise", "trace_line", "twin_catalogue"]
 def _rrd_path(value: str):
     return "none" if value.lower() == "none" else output_path(value)

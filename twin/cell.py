@@ -1,16 +1,18 @@
 """The seam between an episode loop and the world it packs in: a `Cell`.
 
-An episode loop (twin.envs.PlacementEnv) talks to a cell only through this interface, so the same loop runs on
-the twin (`TwinCell`), on the frames and outcomes of a finished run (`ReplayCell`), or on a real UR5e + D435i cell
-that implements the same five calls (docs/twin-envs.md, "A real cell").
+The episode loops (eval.episodes.run_episode, the main job's; twin.envs.PlacementEnv, the dm_env task) talk to a
+cell only through this interface, so the same loop runs on the twin (`TwinCell`), on the frames and outcomes of a
+finished run (`ReplayCell`), or on a real UR5e + D435i cell that implements the same calls (docs/twin-envs.md,
+"A real cell").
 
 Units and frames (CONVENTIONS.md): depth in metres along the optical axis, 0 = no return; a placement (r, x, y) in
-grid cells of the bin frame; `support_cells` the perceived height, in cells, that the box's bottom goes down to.
+grid cells of the bin frame; `support_cells` the perceived height, in cells, that the box's bottom goes down to;
+poses for a recording in metres in the world (robot base) frame.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Callable, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -20,12 +22,14 @@ from twin.outcome import Outcome, PlacementResult
 
 @dataclass(frozen=True)
 class Frame:
-    """One depth frame: float32 [h, w] in metres (0 = no return), the cell clock [s] when it was taken, and the
-    calibration (twin.perception.Calibration) to read it with."""
+    """One depth frame: float32 [h, w] in metres (0 = no return), the cell clock [s] when it was taken, the
+    calibration (twin.perception.Calibration) to read it with, and the colour frame (uint8 [h, w, 3]) where the
+    cell was asked for one."""
 
     depth: np.ndarray
     time: float
     calibration: object
+    rgb: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -37,16 +41,52 @@ class Placement:
     resting_inside: bool
 
 
+class Packed(NamedTuple):
+    """What rests inside the bin now: SU in grid cells and in physical mm^3 (fractions of the bin), and the count."""
+
+    su: float
+    su_mm3: float
+    boxes: int
+
+
+@dataclass(frozen=True)
+class BoxPose:
+    """A box for a recording: centre [m], half sizes [m], rotation (3x3 row-major, flat 9), label."""
+
+    centre: np.ndarray
+    half: np.ndarray
+    rotation: np.ndarray
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """The arm for a recording: cell clock [s], joint centres from the base to the cup [n, 3] and the TCP [3] in
+    metres, and the box the cup holds (None when it holds none)."""
+
+    time: float
+    joints: np.ndarray
+    tcp: np.ndarray
+    held: BoxPose | None
+
+
 @runtime_checkable
 class Cell(Protocol):
-    """A packing cell. `reset` starts an episode with a known box sequence; then per box: `present`, `pick`,
-    `observe`, `execute`. `true_heightmap` is the exact map where the cell can know it (the twin), else None."""
+    """A packing cell. `reset` starts an episode with a known box sequence; then per box: `present` (the next
+    arrival, or arrival `slot` under buffer control), `pick`, `observe`, `execute`. `clear_view` moves the arm out
+    of the camera's view while the box still waits at the station (buffer control senses before the pick).
+    `packed` is what rests in the bin now. `true_heightmap` is the exact map where the cell can know it (the twin),
+    else None. For a recording: `arm`, `contents`, `bin_box` (None / [] where the cell cannot say), and
+    `on_motion`, a callable the cell calls at its control rate while the arm moves (None: no calls)."""
 
     box_set: BoxSet  # the physical catalogue (SKU sizes in mm, masses)
+    on_motion: Callable[[], None] | None
 
     def reset(self, episode: int, sequence: list[int], seed: int) -> None: ...
 
-    def present(self) -> Sku: ...
+    def present(self, slot: int | None = None) -> Sku: ...
+
+    def clear_view(self) -> Outcome | None: ...
 
     def pick(self) -> PlacementResult | None: ...
 
@@ -54,18 +94,39 @@ class Cell(Protocol):
 
     def execute(self, action: tuple[int, int, int], support_cells: int) -> Placement: ...
 
+    def packed(self) -> Packed: ...
+
     def true_heightmap(self) -> np.ndarray | None: ...
+
+    def arm(self) -> ArmState | None: ...
+
+    def contents(self) -> list[BoxPose]: ...
+
+    def bin_box(self) -> tuple[np.ndarray, np.ndarray] | None: ...
 
     def close(self) -> None: ...
 
 
 class TwinCell:
-    """The twin (twin.task.PackingTwin) as a Cell: MuJoCo physics, the rendered D435i with its depth noise."""
+    """The twin (twin.task.PackingTwin) as a Cell: MuJoCo physics, the rendered D435i with its depth noise.
+    rgb: also render the colour stream with every frame (for a recording)."""
 
-    def __init__(self, box_set: BoxSet, calibration, noise, max_boxes: int):
+    def __init__(self, box_set: BoxSet, calibration, noise, max_boxes: int, rgb: bool = False):
         self.box_set, self.calibration, self.noise, self.max_boxes = box_set, calibration, noise, int(max_boxes)
+        self.rgb = bool(rgb)
         self.twin = None
-        self._cam = None
+        self._cam = self._rgb_cam = None
+        self._on_motion = None
+
+    @property
+    def on_motion(self) -> Callable[[], None] | None:
+        return self._on_motion
+
+    @on_motion.setter
+    def on_motion(self, fn: Callable[[], None] | None) -> None:
+        self._on_motion = fn
+        if self.twin is not None:
+            self.twin.exec.on_step = None if fn is None else (lambda _d: fn())  # every physics step (2 ms)
 
     def reset(self, episode: int, sequence: list[int], seed: int) -> None:
         from twin.camera import CameraRenderer
@@ -74,12 +135,31 @@ class TwinCell:
 
         self.close()
         twin_seed, noise_seed = episode_seeds(seed, episode)
-        self.twin = PackingTwin(self.box_set, seed=twin_seed, max_boxes=self.max_boxes, sequence=sequence)
+        self.twin = tw = PackingTwin(self.box_set, seed=twin_seed, max_boxes=self.max_boxes, sequence=sequence)
         self._noise_rng = np.random.default_rng(noise_seed)
-        self._cam = CameraRenderer(self.twin.m, self.twin.h.camera)
+        self._cam = CameraRenderer(tw.m, tw.h.camera)
+        self._rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if self.rgb else None
+        b, chain = int(tw.h.cup_body), []  # body ids from the robot base to the suction cup
+        while b:
+            chain.append(b)
+            b = int(tw.m.body_parentid[b])
+        self._chain = chain[::-1]
+        self.on_motion = self._on_motion
 
-    def present(self) -> Sku:
-        return self.twin.sku(self.twin.present_next())
+    def present(self, slot: int | None = None) -> Sku:
+        tw = self.twin
+        if slot is None:
+            return tw.sku(tw.present_next())
+        tw.current = tw.task.present_box(tw.m, tw.d, tw.rng, slot=slot)
+        return tw.sku(tw.current)
+
+    def clear_view(self) -> Outcome | None:
+        tw = self.twin
+        p_now, yaw_now = tw.exec.tcp_target_now()
+        site = tw.d.site_xpos[tw.h.pick_site]  # over the pick station, at the current height
+        if tw.exec.move((site[0], site[1], p_now[2]), yaw_now, tw.motion.tool_speed) == "ik_failed":
+            return Outcome.IK_FAILED
+        return None
 
     def pick(self) -> PlacementResult | None:
         return self.twin.pick()
@@ -88,7 +168,9 @@ class TwinCell:
         from twin.noise import apply_noise
 
         d = self._cam.depth(self.twin.d)
-        return Frame(apply_noise(d, self._cam.intrinsics, self.noise, self._noise_rng), float(self.twin.d.time), self.calibration)
+        depth = apply_noise(d, self._cam.intrinsics, self.noise, self._noise_rng)
+        rgb = self._rgb_cam.rgb(self.twin.d) if self._rgb_cam is not None else None
+        return Frame(depth, float(self.twin.d.time), self.calibration, rgb)
 
     def execute(self, action, support_cells: int) -> Placement:
         from twin.episode import resting_inside
@@ -96,23 +178,59 @@ class TwinCell:
         res = self.twin.place(tuple(int(v) for v in action), support_cells=support_cells)
         return Placement(res, res.slot in resting_inside(self.twin, self.twin.tolerance))
 
+    def packed(self) -> Packed:
+        from twin.episode import executed_su
+
+        return Packed(*executed_su(self.twin))
+
     def true_heightmap(self) -> np.ndarray:
         return self.twin.true_heightmap()
 
+    def _box(self, slot: int, label: str = "") -> BoxPose:
+        tw = self.twin
+        g = tw.h.box_geom[slot]
+        return BoxPose(tw.d.geom_xpos[g].copy(), tw.m.geom_size[g].copy(), tw.d.geom_xmat[g].copy(), label)
+
+    def arm(self) -> ArmState:
+        tw = self.twin
+        held = tw.suction.held
+        return ArmState(float(tw.d.time), np.array([tw.d.xpos[b] for b in self._chain]), tw.d.site_xpos[tw.h.tcp].copy(),
+                        None if held is None else self._box(held))
+
+    def contents(self) -> list[BoxPose]:
+        return [self._box(s, self.twin.sku(s).sku) for s in self.twin.placed]
+
+    def bin_box(self) -> tuple[np.ndarray, np.ndarray]:
+        W, L, H = self.box_set.bin_size
+        c = self.twin.c
+        half = np.array([W * c / 2, L * c / 2, H * c / 2])
+        return self.twin.bin_origin + half, half
+
     def close(self) -> None:
-        if self._cam is not None:
-            self._cam.close()
-            self._cam = None
+        for cam in (self._cam, self._rgb_cam):
+            if cam is not None:
+                cam.close()
+        self._cam = self._rgb_cam = None
 
 
 class ReplayError(ValueError):
     """A run's files that cannot be replayed; the message names the file and what was expected."""
 
 
+class CellEnd(Exception):
+    """The cell cannot go on with the episode (a recording that ends there, an operator's stop): `end` names why,
+    as an episode end does (eval.episodes), and `detail` says more."""
+
+    def __init__(self, end: str, detail: str = ""):
+        super().__init__(f"{end}: {detail}" if detail else end)
+        self.end, self.detail = end, detail
+
+
 class ReplayCell:
     """A finished main-job run replayed without physics: its recorded depth frames (the rerun file, 16-bit mm as the
     D435i streams them) and its outcomes (the --json file), for one policy. A loop that decides as the run did gets
-    the run's frames and outcomes back; `execute` checks that the decision is the recorded one."""
+    the run's frames and outcomes back; `execute` checks that the decision is the recorded one. `packed` adds up
+    the boxes whose recorded outcome left them resting inside (a later push that moved one out is not seen)."""
 
     def __init__(self, json_path: str, rrd_path: str, policy: str, box_set: BoxSet, calibration):
         import json
@@ -159,18 +277,25 @@ class ReplayCell:
         self.ep, self.k, self.sequence = self.episodes[episode], 0, sequence
         self.frames = self._by_episode[episode]
         self.clock = 0.0
+        self._packed = Packed(0.0, 0.0, 0)
+
+    on_motion = None  # no arm moves in a replay
 
     def _step(self) -> dict:
         steps = self.ep["steps"]
         if self.k >= len(steps):
-            raise ReplayError(f"episode {self.ep['episode']}: the run placed {len(steps)} boxes; the loop asked for more")
+            raise CellEnd(self.ep["end"], f"the recorded run ended after {len(steps)} boxes ({self.ep.get('end_detail', '')})")
         return steps[self.k]
 
-    def present(self) -> Sku:
+    def present(self, slot: int | None = None) -> Sku:
         sku = self._skus[self._step()["sku"]]
-        if sku != self.box_set.skus[self.sequence[self.k]]:
-            raise ReplayError(f"box {self.k}: the run had {sku.sku}, this sequence {self.box_set.skus[self.sequence[self.k]].sku}")
+        want = self.box_set.skus[self.sequence[self.k if slot is None else int(slot)]]
+        if sku != want:
+            raise ReplayError(f"box {self.k}: the run had {sku.sku}, this sequence {want.sku}")
         return sku
+
+    def clear_view(self) -> Outcome | None:
+        return None
 
     def pick(self) -> PlacementResult | None:
         st = self._step()
@@ -180,6 +305,8 @@ class ReplayCell:
 
     def observe(self) -> Frame:
         if self.k >= len(self.frames):  # the recorder keeps the frames that a placement followed
+            if self.k >= len(self.ep["steps"]):
+                self._step()  # the recording's end (CellEnd)
             raise ReplayError(f"episode {self.ep['episode']}: no recorded frame for box {self.k} (the run ended there: "
                               f"{self.ep['end']})")
         self.clock += 1.0
@@ -194,9 +321,27 @@ class ReplayCell:
         o = Outcome(st["outcome"])
         res = PlacementResult(o, self.k - 1, tuple(st["action"]), st["pos_err_mm"], st["z_err_mm"], st["yaw_err_deg"],
                               st["tilt_deg"], detail=st.get("detail", ""))
-        return Placement(res, o in (Outcome.PLACED, Outcome.OFF_TARGET, Outcome.DISTURBED))
+        inside = o in (Outcome.PLACED, Outcome.OFF_TARGET, Outcome.DISTURBED)
+        if inside:
+            W, L, H = self.box_set.bin_size
+            sku, p = self._skus[st["sku"]], self._packed
+            self._packed = Packed(p.su + float(np.prod(sku.cells)) / (W * L * H),
+                                  p.su_mm3 + float(np.prod(sku.size_mm)) / (W * L * H * self.box_set.cell_mm ** 3), p.boxes + 1)
+        return Placement(res, inside)
+
+    def packed(self) -> Packed:
+        return self._packed
 
     def true_heightmap(self) -> None:
+        return None
+
+    def arm(self) -> None:
+        return None
+
+    def contents(self) -> list[BoxPose]:
+        return []
+
+    def bin_box(self) -> None:
         return None
 
     def close(self) -> None:

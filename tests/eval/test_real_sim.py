@@ -269,3 +269,33 @@ def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
     out = capsys.readouterr().out
     for r in doc["rows"]:
         assert f"{r['point']:<16} heuristic        {r['exec_su']:9.2f}" in out
+
+
+def test_the_main_jobs_runner_on_a_replayed_cell(tmp_path):
+    """run_episode against something other than the twin: a finished run's frames and outcomes (twin.cell.ReplayCell)
+    give back the run's decisions, outcomes and SU; the recording copes with a cell that knows no truth and no arm."""
+    from twin.cell import ReplayCell
+    from twin.perception import load_calibration
+
+    js, rrd = tmp_path / "run.json", tmp_path / "run.rrd"
+    assert real_sim.main(["--policy", "heuristic", "--episodes", "1", "--max-boxes", "3", "--seed", "6", "--noise", "none",
+                          "--rrd", str(rrd), "--json", str(js), "--workers", "1", "--quiet"]) == 0
+    ep = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
+    # one more box than the run had: the replay ends where the recording does, with the run's own end
+    args = real_sim.build_parser().parse_args(["--policy", "heuristic", "--max-boxes", "4", "--seed", "6", "--workers", "1",
+                                               "--noise", "none"])
+    args.episodes = 1
+    setup = real_sim.make_setup(args)
+    cell = ReplayCell(str(js), str(rrd), "heuristic", setup.twin_set, load_calibration(None))
+    pol = real_sim.build_policy("heuristic", setup, 0, None, "cpu", {})
+    rec_path = tmp_path / "replay.rrd"
+    recorder = real_sim.Recorder(str(rec_path))
+    res = real_sim.run_episode(setup, "heuristic", pol, 0, recorder, cell=cell)
+    recorder.close()
+    assert [s.action for s in res.steps] == [tuple(s["action"]) for s in ep["steps"]]
+    assert [s.outcome for s in res.steps] == [s["outcome"] for s in ep["steps"]]
+    assert res.end == ep["end"] == "max_boxes" and "ended after 3 boxes" in res.end_detail
+    assert res.exec_su == pytest.approx(ep["exec_su"]) and res.boxes_resting == ep["boxes_resting"] == 3
+    assert res.planned_su == pytest.approx(ep["planned_su"])
+    assert all(s.hm_exact != s.hm_exact for s in res.steps)  # nan: a replay knows no true map
+    assert rec_path.stat().st_size > 0
