@@ -28,6 +28,7 @@ from twin.episode import episode_sequence as twin_episode_sequence
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
 DEFAULT_RRD = "runs/real_sim.rrd"
+MAX_FRAMES = 10  # --frames: 10 frames at the D435i's 30 fps are a third of a second per decision
 DEFAULT_MAX_BOXES = 30  # slot pool of the twin; env2r episodes place ~5-15 boxes on the grid
 # the paper's Env-2-r row (real robot, SU %)
 PAPER_ENV2R = {"heuristic": 58.93, "noisy-heuristic": 47.58, "ppo": 27.75, "h2rl": 59.10}
@@ -55,6 +56,7 @@ class Setup:
     lookahead: int = 0          # learned policies: agents.lookahead.CriticLookahead over this many candidates; 0 = off
     opening: bool = False       # twin.perception.Perception(opening=...): 2x2 opening of the perceived levels
     track_bin: bool = False     # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the bin's rim in every frame
+    frames: int = 1             # depth frames per decision, fused by a per-sub-cell median (Perception.fused_sub_heights)
 
 
 def make_perception(setup: Setup):
@@ -450,7 +452,10 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
 
     def sense():
         frame = cell.observe()
-        last[0] = perception(frame.depth, prior=last[0])
+        depth = frame.depth
+        if setup.frames > 1:  # more frames of the same still scene, fused by perception
+            depth = np.stack([depth] + [cell.observe().depth for _ in range(setup.frames - 1)])
+        last[0] = perception(depth, prior=last[0])
         if observer is not None:
             observer(frame.depth, last[0], cell)
         return frame.depth, last[0].heightmap, cell.true_heightmap(), frame.rgb
@@ -655,7 +660,8 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
-               "track_bin")
+               "track_bin", "frames")
+RESUME_DEFAULTS = {"frames": 1}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -687,7 +693,7 @@ def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
         old = json.loads(p.read_text())
     except json.JSONDecodeError:
         raise RealSimError(f"--resume: {path} is not valid JSON; delete it or pass another --json") from None
-    diff = [k for k in RESUME_KEYS if old.get(k) != doc.get(k)]
+    diff = [k for k in RESUME_KEYS if old.get(k, RESUME_DEFAULTS.get(k)) != doc.get(k)]
     if diff:
         raise RealSimError(f"--resume: {path} was written with other settings ({', '.join(diff)}); rerun without --resume or use another --json")
     return {n: [episode_from_dict(e) for e in eps] for n, eps in (old.get("episodes_detail") or {}).items()}
@@ -737,6 +743,9 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--buffer {args.buffer} needs --max-boxes > {args.buffer}")
     if args.lookahead < 0:
         raise RealSimError(f"--lookahead must be >= 0 (0 = off), got {args.lookahead}")
+    frames = getattr(args, "frames", 1)
+    if not 1 <= frames <= MAX_FRAMES:
+        raise RealSimError(f"--frames must be in 1..{MAX_FRAMES} (depth frames fused per decision; 1 = no fusion), got {frames}")
     try:
         rs = get_ruleset(args.rules, rotation=args.rotation)
     except ValueError as e:
@@ -759,7 +768,7 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
-                 args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on")
+                 args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames)
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

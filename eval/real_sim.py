@@ -68,6 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--opening", choices=("on", "off"), default="off",
                    help="2x2 opening of the perceived levels (twin.perception.open_levels; docs/main-job.md: measured, off by default)")
+    p.add_argument("--frames", type=int, default=1, metavar="K",
+                   help="depth frames per decision, fused by a per-sub-cell median (1 = one frame; docs/main-job.md, 'Noisy depth')")
     p.add_argument("--track-bin", choices=("on", "off"), default="off",
                    help="re-fit T_bin_cam from the bin's rim in every frame and re-aim perception when it has drifted "
                         "(twin.bin_pose; docs/main-job.md, 'Rim tracking')")
@@ -107,7 +109,7 @@ def run(args) -> dict:
            "rotation": "on" if setup.ruleset.rules.rotation else "off",
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
-           "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "rrd": rrd,
+           "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     if args.resume and not args.json:

@@ -63,6 +63,7 @@ def sweep(args) -> dict:
     names = resolve_policies(args, setup, cache, doc)
     doc["workers"] = args.workers
     doc["track_bin"] = setup.track_bin
+    doc["frames"], doc["opening"] = setup.frames, setup.opening
     t0 = time.perf_counter()
     jobs, cells = [], []
     for p in pts:

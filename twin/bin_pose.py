@@ -246,7 +246,9 @@ class TrackingPerception:
         return fit
 
     def __call__(self, depth: np.ndarray, prior=None):
+        """Perceive one frame [H, W] or a stack [K, H, W] of the same scene; the rim is fitted on the first frame."""
         if self._n % self.every == 0:
-            self.update(depth)
+            d = np.asarray(depth)
+            self.update(d if d.ndim == 2 else d[0])
         self._n += 1
         return self._perception(depth, prior=prior)

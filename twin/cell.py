@@ -138,6 +138,7 @@ class TwinCell:
         self.twin = tw = PackingTwin(self.box_set, seed=twin_seed, max_boxes=self.max_boxes, sequence=sequence)
         self._noise_rng = np.random.default_rng(noise_seed)
         self._cam = CameraRenderer(tw.m, tw.h.camera)
+        self._exact = None  # (physics state, exact depth) of the last render: frames of a still scene share it
         self._rgb_cam = CameraRenderer(tw.m, tw.h.camera + "_rgb") if self.rgb else None
         b, chain = int(tw.h.cup_body), []  # body ids from the robot base to the suction cup
         while b:
@@ -167,10 +168,13 @@ class TwinCell:
     def observe(self) -> Frame:
         from twin.noise import apply_noise
 
-        d = self._cam.depth(self.twin.d)
-        depth = apply_noise(d, self._cam.intrinsics, self.noise, self._noise_rng)
-        rgb = self._rgb_cam.rgb(self.twin.d) if self._rgb_cam is not None else None
-        return Frame(depth, float(self.twin.d.time), self.calibration, rgb)
+        data = self.twin.d
+        key = (float(data.time), data.qpos.tobytes())
+        if self._exact is None or self._exact[0] != key:  # the scene moved since the last render
+            self._exact = (key, self._cam.depth(data))
+        depth = apply_noise(self._exact[1], self._cam.intrinsics, self.noise, self._noise_rng)
+        rgb = self._rgb_cam.rgb(data) if self._rgb_cam is not None else None
+        return Frame(depth, float(data.time), self.calibration, rgb)
 
     def execute(self, action, support_cells: int) -> Placement:
         from twin.episode import resting_inside

@@ -315,8 +315,28 @@ class Perception:
         np.divide(total, n, out=out, where=n > 0)
         return out.reshape(W * s, L * s)
 
+    def fused_sub_heights(self, depth: np.ndarray) -> np.ndarray:
+        """``sub_heights`` of one depth image [H, W], or of a stack [K, H, W] of frames of the same scene fused by
+        the per-sub-cell median across the frames that saw it (NaN where none did). The median removes noise that
+        changes from frame to frame; a spatial pattern that stays the same in every frame it cannot remove
+        (docs/main-job.md, "Noisy depth")."""
+        depth = np.asarray(depth)
+        if depth.ndim == 2:
+            return self.sub_heights(depth)
+        if depth.ndim != 3 or len(depth) < 1:
+            raise CalibrationError(f"depth must be one frame [H, W] or a stack [K, H, W], got shape {depth.shape}")
+        subs = np.stack([self.sub_heights(d) for d in depth])
+        n = np.sum(~np.isnan(subs), axis=0)
+        srt = np.sort(subs, axis=0)  # NaNs sort last
+        lo = np.maximum(n - 1, 0) // 2
+        hi = np.maximum(n, 1) // 2
+        a = np.take_along_axis(srt, lo[None], 0)[0]
+        b = np.take_along_axis(srt, np.minimum(hi, np.maximum(n - 1, 0))[None], 0)[0]
+        return np.where(n > 0, (a + b) / 2, np.nan)
+
     def __call__(self, depth: np.ndarray, prior: "PerceivedHeightmap | None" = None) -> PerceivedHeightmap:
-        """The heightmap seen in a depth image [H, W] in [m] (0 = hole).
+        """The heightmap seen in a depth image [H, W] in [m] (0 = hole), or in a stack [K, H, W] of frames of the
+        same scene (``fused_sub_heights``).
 
         prior: the previous frame's result in the same episode, or None. Cells seen now always take what is
         seen. A hole takes the prior's height where there is one: in online packing a cell's height only
@@ -324,7 +344,7 @@ class Perception:
         seen there beats any guess from the neighbours (``python -m eval.bench_cell_rule``: wrong cells under
         level 20, where boxes go, 0.32 -> 0.06 %). Without a prior, holes are filled from their neighbours (``fill_holes``).
         """
-        sub = self.sub_heights(depth)
+        sub = self.fused_sub_heights(depth)
         W, L, _ = self.rule.bin_cells
         s = self.rule.sub
         seen = (~np.isnan(sub)).reshape(W, s, L, s).sum(axis=(1, 3))

@@ -271,3 +271,21 @@ def test_camera_failure_ends_the_episode_as_camera_failed(monkeypatch):
     assert res.end == "camera_failed" and "sees 0.0 %" in res.end_detail
     assert len(res.steps) == 1 and res.steps[0].outcome == "placed"
     assert real_sim.summarise([res])["ends"] == {"camera_failed": 1}
+
+
+def test_fusing_frames_of_a_still_scene(scene):
+    """A stack of frames is fused by the per-sub-cell median: copies of one frame read as that frame; five frames
+    of high noise drawn afresh read far better than any one of them (measured: 67-69 % of cells exact alone, 94 %
+    fused; with the opening 74-79 % and 98 %, cells read too high 6-9 % and 0.7 %)."""
+    model, data, depth, cal = scene
+    truth = true_heightmap_from_physics(model, data, RULE).heightmap
+    rng = np.random.default_rng(0)
+    frames = np.stack([apply_noise(depth, cal.intrinsics, load_noise("high"), rng) for _ in range(5)])
+    p = Perception(cal, RULE)
+    np.testing.assert_array_equal(p(np.stack([frames[0]] * 3)).height_m, p(frames[0]).height_m)
+    alone = max((p(f).heightmap == truth).mean() for f in frames)
+    assert alone < 0.72 and (p(frames).heightmap == truth).mean() > 0.92
+    po = Perception(cal, RULE, opening=True)
+    assert (po(frames).heightmap == truth).mean() > 0.97 and (po(frames).heightmap > truth).mean() < 0.015
+    with pytest.raises(CalibrationError, match="stack"):
+        p(frames[None])
