@@ -4,8 +4,13 @@ Builds bins of env2r boxes at grid placements (CONVENTIONS.md) with a seeded ran
 shipped cell of twin.task with ``--scene cell``, boxes settled 0.5 s), renders the D435i depth, applies the noise preset, runs perception
 and compares with the exact heightmap from the box poses. ``--scene sequence`` renders each packing box by
 box, as an episode sees it, and hands perception the previous frame (holes keep the height last seen);
-every frame of every sequence is scored. Prints the share of exact cells and of cells
-within +-1, and the milliseconds per frame of rendering, noise and perception.
+every frame of every sequence is scored. ``--fuse K`` hands perception K noisy frames of each scene
+(Perception.fused_sub_heights); ``--spatial frozen`` gives all K the first frame's spatial error (a camera whose
+error stays put on a still scene; the frame-to-frame part and the dropouts are drawn per frame) instead of a
+fresh one per frame, as the twin does. The first frame is the one a run without ``--fuse`` draws, so every
+setting scores the same scenes. Prints the share of
+exact cells, of cells read too high and too low and of cells within +-1, and the milliseconds per frame of
+rendering, noise and perception.
 
     python -m eval.bench_perception --frames 20 --noise default --seed 0
 """
@@ -149,11 +154,14 @@ def main(argv=None) -> int:
                     help="bin: a bare bin under the camera; cell: the shipped cell (twin.task), boxes settled 0.5 s; "
                          "sequence: the bare bin filled box by box, perception fed the previous frame")
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
+    ap.add_argument("--fuse", type=int, default=1, metavar="K", help="noisy frames per scene fused by perception (default 1)")
+    ap.add_argument("--spatial", choices=("fresh", "frozen"), default="fresh",
+                    help="--fuse: a fresh spatial error per frame (the twin) or one pattern for the K frames")
     ap.add_argument("--opening", choices=("on", "off"), default=None,
                     help="2x2 opening of the levels (twin.perception.open_levels); default: Perception's default")
     args = ap.parse_args(argv)
-    if args.frames < 1 or args.boxes < 0:
-        ap.error("--frames must be >= 1 and --boxes >= 0")
+    if args.frames < 1 or args.boxes < 0 or not 1 <= args.fuse <= 10:
+        ap.error("--frames must be >= 1, --boxes >= 0 and --fuse in 1..10")
     try:
         spec = load_noise(args.noise)
     except ValueError as e:
@@ -161,7 +169,8 @@ def main(argv=None) -> int:
     bs = load_box_set("env2r")
     rule = CellRule.from_box_set(bs)
     rng = np.random.default_rng(args.seed)
-    exact = within1 = cells = 0
+    extra = np.random.default_rng([args.seed, 1])  # --fuse: the frames after the first
+    exact = within1 = cells = high = low = 0
     seen_cells = seen_exact = filled_cells = filled_within1 = 0
     t_render, t_noise, t_perc, worst = [], [], [], 0
     filled_exact = frames_exact = n_frames = 0
@@ -189,7 +198,20 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 depth = cam.depth(data)
                 t1 = time.perf_counter()
+            # the first frame draws from rng, as without --fuse, so every setting scores the same scenes; the other
+            # frames draw from their own generator
+            state = rng.bit_generator.state
             noisy = apply_noise(depth, cal.intrinsics, spec, rng)
+            if args.fuse > 1:
+                more = []
+                for _ in range(args.fuse - 1):
+                    if args.spatial == "fresh":
+                        more.append(apply_noise(depth, cal.intrinsics, spec, extra))
+                    else:  # the first frame's spatial error again; the frame-to-frame part and the dropouts drawn anew
+                        same = np.random.Generator(type(rng.bit_generator)())
+                        same.bit_generator.state = state
+                        more.append(apply_noise(depth, cal.intrinsics, spec, same, temporal_rng=extra))
+                noisy = np.stack([noisy, *more])
             t2 = time.perf_counter()
             out = perc(noisy, prior=None if first else prior)
             prior = out
@@ -200,6 +222,8 @@ def main(argv=None) -> int:
             t_perc.append(t3 - t2)
             err = np.abs(hm - truth)
             exact += int((err == 0).sum())
+            high += int((hm > truth).sum())
+            low += int((hm < truth).sum())
             within1 += int((err <= 1).sum())
             cells += err.size
             seen_cells += int((~out.filled).sum())
@@ -212,7 +236,8 @@ def main(argv=None) -> int:
             worst = max(worst, int(err.max()))
     res = {
         "scene": args.scene, "noise": args.noise, "opening": args.opening, "frames": args.frames, "boxes": args.boxes, "seed": args.seed,
-        "exact_pct": 100.0 * exact / cells, "within1_pct": 100.0 * within1 / cells, "max_err_cells": worst,
+        "fuse": args.fuse, "spatial": args.spatial,
+        "exact_pct": 100.0 * exact / cells, "high_pct": 100.0 * high / cells, "low_pct": 100.0 * low / cells, "within1_pct": 100.0 * within1 / cells, "max_err_cells": worst,
         "seen_cells_pct": 100.0 * seen_cells / cells, "seen_exact_pct": 100.0 * seen_exact / max(seen_cells, 1),
         "filled_within1_pct": 100.0 * filled_within1 / max(filled_cells, 1),
         "filled_exact_pct": 100.0 * filled_exact / max(filled_cells, 1),
@@ -220,9 +245,10 @@ def main(argv=None) -> int:
         "ms_render": 1000 * float(np.median(t_render)), "ms_noise": 1000 * float(np.median(t_noise)),
         "ms_perception": 1000 * float(np.median(t_perc)), "threads": os.cpu_count(),
     }
-    print(f"scene={args.scene} noise={args.noise} frames={args.frames} boxes/scene={args.boxes} seed={args.seed} "
+    print(f"scene={args.scene} noise={args.noise} fuse={args.fuse} ({args.spatial}) frames={args.frames} boxes/scene={args.boxes} seed={args.seed} "
           f"({n_frames} frames scored)")
-    print(f"cells exact {res['exact_pct']:.2f} %   within +-1 {res['within1_pct']:.2f} %   max error {worst} cells")
+    print(f"cells exact {res['exact_pct']:.2f} %   too high {res['high_pct']:.2f} %   too low {res['low_pct']:.2f} %   "
+          f"within +-1 {res['within1_pct']:.2f} %   max error {worst} cells")
     print(f"seen cells {res['seen_cells_pct']:.2f} % of all, exact {res['seen_exact_pct']:.2f} %;   "
           f"filled (hidden) cells exact {res['filled_exact_pct']:.2f} %, within +-1 {res['filled_within1_pct']:.2f} %")
     print(f"frames with every cell exact {res['frames_all_exact_pct']:.1f} %")

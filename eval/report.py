@@ -6,7 +6,8 @@
 Sources (each written by the command named in the page): docs/results/bench_train.json (eval.bench_train),
 bench_twin_env.json (eval.bench_twin_env), threshold_<env>-<rules>.json (eval.threshold),
 ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>[-<rotation>].json (eval.learners),
-cap_<env>-<rules>.json (eval.cap --json); published_<rules>.json holds a peer's published numbers (with their source),
+cap_<env>-<rules>.json (eval.cap --json), bench_perception_<name>.json (eval.bench_perception --json),
+real_sim_*.json and real_sweep_*.json (eval.real_sim --json); published_<rules>.json holds a peer's published numbers (with their source),
 set beside ours on the same rule set.
 """
 from __future__ import annotations
@@ -131,6 +132,22 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
+    bench = [(_load(f)) for f in sorted(results.glob("bench_perception_*.json"))]
+    if bench:
+        out += ["## Perception on noisy depth: one frame or several fused", "",
+                "`python -m eval.bench_perception --scene S --frames N --seed X --noise P [--fuse K --spatial fresh|frozen] "
+                "[--opening on]`: bins filled box by box and read frame by frame against the exact heightmap; share of all "
+                "cells. `fresh`: each fused frame draws its own spatial error (the twin's camera); `frozen`: the K frames "
+                "share one pattern and differ only by the frame-to-frame part.", "",
+                "| noise | frames fused | spatial error | opening | frames scored | exact % | too high % | too low % | within +-1 % |",
+                "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+        for d in sorted(bench, key=lambda d: (d["noise"] != "default", d.get("fuse", 1), d.get("spatial", "fresh"), str(d["opening"]))):
+            fuse = d.get("fuse", 1)
+            out.append(f"| {d['noise']} | {fuse} | {d.get('spatial', 'fresh') if fuse > 1 else '-'} | "
+                       f"{'on' if d['opening'] == 'on' else 'off'} | {d['frames_scored']} | {d['exact_pct']:.2f} | "
+                       f"{d['high_pct']:.2f} | {d['low_pct']:.2f} | {d['within1_pct']:.2f} |")
+        seeds = sorted({(d["scene"], d["frames"], d["boxes"], d["seed"]) for d in bench})
+        out += ["", "Scenes: " + "; ".join(f"--scene {a} --frames {b} (boxes {c}) --seed {e}" for a, b, c, e in seeds) + ".", ""]
     for f in sorted(results.glob("real_sweep_*.json")):
         from eval.real_sweep import format_table as sweep_table
 
