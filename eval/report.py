@@ -152,7 +152,9 @@ def render(results: Path = RESULTS) -> str:
         from eval.real_sweep import format_table as sweep_table
 
         doc = _load(f)
-        out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}",
+        fused = f", {doc['frames']} frames fused" if doc.get("frames", 1) > 1 else ""
+        opened = ", opening on" if doc.get("opening") else ""
+        out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}",
                 "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
                 f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
                 "perception.", "", "```", sweep_table(doc), "```", ""]
