@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import shlex
 import subprocess
 import sys
@@ -46,6 +47,8 @@ def main(argv=None) -> int:
     cores = os.cpu_count() or 2
     per_node = max(1, cores // 2)
     common = ["--node-ip-address", "127.0.0.1", "--num-cpus", str(per_node), "--disable-usage-stats"]
+    # Ray >= 2.61 starts clusters with token authentication: the nodes and the training drivers share one token
+    os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(16))
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     for cmd in (["ray", "start", "--head", "--port", str(PORT), "--include-dashboard=false", *common],
                 ["ray", "start", "--address", f"127.0.0.1:{PORT}", *common]):

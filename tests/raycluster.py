@@ -2,6 +2,7 @@
 skips; with BOXTWIN_REQUIRE_RAY=1 (set by .ci/run) it fails."""
 import os
 import shutil
+import secrets
 import subprocess
 from pathlib import Path
 
@@ -37,5 +38,7 @@ def require_namespace():
 def in_namespace(script: str, timeout: float = 420) -> subprocess.CompletedProcess:
     """Run a bash script in a fresh network + PID namespace with only loopback up, from the repository root;
     every process it starts ends with it."""
-    return subprocess.run([*NAMESPACE, "bash", "-c", "ip link set lo up\nexport RAY_USAGE_STATS_ENABLED=0\n" + script],
+    # Ray >= 2.61 starts clusters with token authentication: every node and driver in the namespace shares one token
+    token = secrets.token_hex(16)
+    return subprocess.run([*NAMESPACE, "bash", "-c", f"ip link set lo up\nexport RAY_USAGE_STATS_ENABLED=0\nexport RAY_AUTH_TOKEN={token}\n" + script],
                           cwd=ROOT, capture_output=True, text=True, timeout=timeout)
