@@ -177,6 +177,8 @@ def render(results: Path = RESULTS) -> str:
             flags += f" --search-episodes {doc['search']['episodes']}"
             if "width" in doc["search"]:
                 flags += f" --search-width {doc['search']['width']} --search-children {doc['search']['max_children']}"
+        else:  # run without the search yardstick
+            flags += " --search-episodes 0"
         if doc.get("label"):
             flags += f" --label {doc['label']!r}"
             rot += f" ({doc['label']})"
