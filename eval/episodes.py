@@ -273,11 +273,8 @@ class Recorder:
         if box is not None:
             self._emit("bin", centre=box[0], half=box[1])
 
-    def motion(self, policy: str, cell):
-        """The arm (and the box it holds) during a move, on the `sim_time` timeline [s]."""
-        a = cell.arm()
-        if a is None:
-            return
+    def motion(self, policy: str, a):
+        """The arm (a twin.cell.ArmState: it and the box it holds) during a move, on the `sim_time` timeline [s]."""
         held = None if a.held is None else (a.held.centre, a.held.half, _quat(a.held.rotation))
         self._emit("motion", policy=policy, t=a.time, pts=a.joints, held=held)
 
@@ -427,16 +424,16 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     def on_motion():  # TCP path every 5 physics steps (10 ms), the arm every 50 (100 ms)
         every[0] += 1
         if every[0] % 5 == 0:
-            tcp_path.append(cell.arm().tcp)
-        if every[0] % 50 == 0:
-            recorder.motion(policy_name, cell)
+            arm = cell.arm()
+            tcp_path.append(arm.tcp)
+            if every[0] % 50 == 0:
+                recorder.motion(policy_name, arm)
 
     cell.on_motion = on_motion if recorder.on and cell.arm() is not None else None
     recorder.bin(cell)
     sku_of = lambda slot: cell.box_set.skus[seq[slot]]  # noqa: E731  (arrival slot -> SKU)
     steps: list[StepRecord] = []
     end, end_detail = "max_boxes", ""
-    true_hm = None
 
     def why_full(perceived, true_hm, cand_cells) -> str:
         """No candidate fits the perceived map: does one fit the true map (perception ended the episode)?"""
@@ -552,6 +549,10 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
         end, end_detail = "camera_failed", str(e)
     except CellEnd as e:  # the cell cannot go on (a recording's end, an operator's stop)
         end, end_detail = e.end, e.detail
+    except BaseException:
+        if own_cell:  # its renderers hold GL contexts
+            cell.close()
+        raise
     packed = cell.packed()
     su_c, su_mm, n_rest = packed.su, packed.su_mm3, packed.boxes
     true_end = cell.true_heightmap()

@@ -27,6 +27,7 @@ import argparse
 import datetime as _dt
 import json
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -326,13 +327,9 @@ class Perception:
         if depth.ndim != 3 or len(depth) < 1:
             raise CalibrationError(f"depth must be one frame [H, W] or a stack [K, H, W], got shape {depth.shape}")
         subs = np.stack([self.sub_heights(d) for d in depth])
-        n = np.sum(~np.isnan(subs), axis=0)
-        srt = np.sort(subs, axis=0)  # NaNs sort last
-        lo = np.maximum(n - 1, 0) // 2
-        hi = np.maximum(n, 1) // 2
-        a = np.take_along_axis(srt, lo[None], 0)[0]
-        b = np.take_along_axis(srt, np.minimum(hi, np.maximum(n - 1, 0))[None], 0)[0]
-        return np.where(n > 0, (a + b) / 2, np.nan)
+        with warnings.catch_warnings():  # a sub-cell no frame saw is NaN, as it should be
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmedian(subs, axis=0)
 
     def __call__(self, depth: np.ndarray, prior: "PerceivedHeightmap | None" = None) -> PerceivedHeightmap:
         """The heightmap seen in a depth image [H, W] in [m] (0 = hole), or in a stack [K, H, W] of frames of the
