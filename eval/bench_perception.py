@@ -29,7 +29,7 @@ from agents.boxes import load_box_set
 from twin.camera import CameraRenderer, attach_d435i
 from twin.heightmap import CellRule, true_heightmap_from_physics
 from twin.noise import PRESETS, apply_noise, load_noise
-from twin.perception import Perception, calibration_from_model
+from twin.perception import MAX_FRAMES, Perception, calibration_from_model
 
 WALL_T = 0.01  # [m] wall and floor thickness of the test bin (as assets/cell/cell.xml)
 
@@ -160,8 +160,8 @@ def main(argv=None) -> int:
     ap.add_argument("--opening", choices=("on", "off"), default=None,
                     help="2x2 opening of the levels (twin.perception.open_levels); default: Perception's default")
     args = ap.parse_args(argv)
-    if args.frames < 1 or args.boxes < 0 or not 1 <= args.fuse <= 10:
-        ap.error("--frames must be >= 1, --boxes >= 0 and --fuse in 1..10")
+    if args.frames < 1 or args.boxes < 0 or not 1 <= args.fuse <= MAX_FRAMES:
+        ap.error(f"--frames must be >= 1, --boxes >= 0 and --fuse in 1..{MAX_FRAMES}")
     try:
         spec = load_noise(args.noise)
     except ValueError as e:

@@ -28,7 +28,6 @@ from twin.episode import episode_sequence as twin_episode_sequence
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
 DEFAULT_RRD = "runs/real_sim.rrd"
-MAX_FRAMES = 10  # --frames: 10 frames at the D435i's 30 fps are a third of a second per decision
 DEFAULT_MAX_BOXES = 30  # slot pool of the twin; env2r episodes place ~5-15 boxes on the grid
 # the paper's Env-2-r row (real robot, SU %)
 PAPER_ENV2R = {"heuristic": 58.93, "noisy-heuristic": 47.58, "ppo": 27.75, "h2rl": 59.10}
@@ -719,7 +718,7 @@ def worker_env() -> dict:
 def make_setup(args) -> Setup:
     """Validate the arguments that every run shares; RealSimError (one line) on a bad one."""
     from twin.noise import NoiseError, load_noise
-    from twin.perception import CalibrationError, bin_mismatch, load_calibration
+    from twin.perception import MAX_FRAMES, CalibrationError, bin_mismatch, load_calibration
 
     if args.episodes < 1:
         raise RealSimError(f"--episodes must be >= 1, got {args.episodes}")

@@ -132,7 +132,7 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
-    bench = [(_load(f)) for f in sorted(results.glob("bench_perception_*.json"))]
+    bench = [_load(f) for f in sorted(results.glob("bench_perception_*.json"))]
     if bench:
         out += ["## Perception on noisy depth: one frame or several fused", "",
                 "`python -m eval.bench_perception --scene S --frames N --seed X --noise P [--fuse K --spatial fresh|frozen] "

@@ -55,6 +55,7 @@ class CameraFailure(RuntimeError):
 # share of the bin's sub-cells with a depth point below which a frame is refused (Perception); twin frames of env2r
 # episodes see 0.67-0.71 with the default and the high noise preset
 MIN_SEEN = 0.2
+MAX_FRAMES = 10  # frames fused per decision at most: 10 at the D435i's 30 fps are a third of a second
 MAX_DEPTH_M = 20.0  # [m] a median valid depth above this is not metres (a D435i reads at most ~10 m)
 
 
