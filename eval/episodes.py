@@ -691,18 +691,27 @@ def episode_from_dict(d: dict) -> EpisodeResult:
     return EpisodeResult(**{**d, "steps": steps, "bin_shift_mm": None if shift is None else tuple(shift)})
 
 
-def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
-    """Episodes already measured in a partial --json of the same configuration (a killed run)."""
+def read_resume(path, doc: dict, keys, defaults: dict | None = None) -> dict | None:
+    """The JSON a killed run left at path, checked to be written with doc's settings on keys (--resume); None when
+    there is none. A key that an older file lacks counts as its value in defaults. RealSimError (one line) on an
+    unreadable file or other settings."""
     p = Path(path)
     if not p.is_file():
-        return {}
+        return None
     try:
         old = json.loads(p.read_text())
     except json.JSONDecodeError:
         raise RealSimError(f"--resume: {path} is not valid JSON; delete it or pass another --json") from None
-    diff = [k for k in RESUME_KEYS if old.get(k, RESUME_DEFAULTS.get(k)) != doc.get(k)]
+    defaults = defaults or {}
+    diff = [k for k in keys if old.get(k, defaults.get(k)) != doc.get(k)]
     if diff:
         raise RealSimError(f"--resume: {path} was written with other settings ({', '.join(diff)}); rerun without --resume or use another --json")
+    return old
+
+
+def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
+    """Episodes already measured in a partial --json of the same configuration (a killed run)."""
+    old = read_resume(path, doc, RESUME_KEYS, RESUME_DEFAULTS) or {}
     return {n: [episode_from_dict(e) for e in eps] for n, eps in (old.get("episodes_detail") or {}).items()}
 
 

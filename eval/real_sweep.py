@@ -28,8 +28,8 @@ from eval.parallel import job_stream
 from agents.atomic import atomic_json
 from agents.cli import progress
 from agents.policy import LEARNED_POLICIES
-from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, resolve_policies, worker_env,
-                           summarise)
+from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, read_resume, resolve_policies,
+                           summarise, worker_env)
 
 KINDS = ("noise", "calibration", "profile")
 NOISE_POINTS = ("none", "default", "high")
@@ -77,32 +77,20 @@ def point_setup(kind: str, p: tuple[str, float], setup):
     return replace(setup, calibration=replace(setup.calibration, T_bin_cam=T))
 
 
-def _finished_rows(path: Path, doc: dict) -> list[dict]:
+def finished_rows(path: Path, doc: dict) -> list[dict]:
     """Rows of a killed sweep's JSON written with the same settings (--resume)."""
-    import json
-
-    if not path.is_file():
-        return []
-    try:
-        old = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise RealSimError(f"--resume: {path} is not valid JSON; delete it or pass another --json") from None
-    diff = [k for k in SWEEP_RESUME_KEYS if old.get(k) != doc.get(k)]
-    if diff:
-        raise RealSimError(f"--resume: {path} was written with other settings ({', '.join(diff)}); rerun without --resume "
-                           f"or use another --json")
-    return list(old.get("rows", []))
+    return list((read_resume(path, doc, SWEEP_RESUME_KEYS) or {}).get("rows", []))
 
 
 def add_loss(doc: dict) -> None:
     """Each row's grid-to-execution loss: the policy's grid SU minus its executed SU, per episode, mean and 95 %
-    bootstrap interval over the episodes (agents.stats.seed_interval over one list)."""
+    bootstrap interval over the episodes (agents.stats.seed_interval over one list). Rows that carry a loss keep it."""
     from agents.stats import seed_interval
 
     for r in doc["rows"]:
         g = doc.get("grid", {}).get(r["policy"], {}).get("grid_su_episodes")
         ex = r.get("exec_su_episodes")
-        if not g or not ex or len(g) != len(ex):
+        if "loss" in r or not g or not ex or len(g) != len(ex):
             continue
         iv = seed_interval([np.asarray(g) - np.asarray(ex)])
         r["loss"], r["loss_ci"] = round(iv.value, 4), [round(iv.low, 4), round(iv.high, 4)]
@@ -123,7 +111,7 @@ def sweep(args, out_json: Path | None = None) -> dict:
     doc["workers"] = args.workers
     doc["track_bin"] = setup.track_bin
     doc["frames"], doc["opening"] = setup.frames, setup.opening
-    done = {(r["point"], r["policy"]): r for r in _finished_rows(out_json, doc)} if args.resume and out_json else {}
+    done = {(r["point"], r["policy"]): r for r in finished_rows(out_json, doc)} if args.resume and out_json else {}
     t0 = time.perf_counter()
     # the same policies on the grid alone (exact heightmaps): what perception noise, calibration error and the
     # profile's imperfections cost; computed first, so a partial JSON carries each finished row's loss

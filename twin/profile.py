@@ -15,6 +15,7 @@ a group whose values are zero draws nothing, so `ideal` leaves every other rando
 """
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -164,7 +165,9 @@ class CellProfile:
         return None if s <= 0 else rng.normal(0.0, np.deg2rad(s), n)
 
     def is_ideal(self) -> bool:
-        return all(getattr(self, g) == getattr(load_profile("ideal"), g) for g in GROUPS)
+        """Whether every group equals the ideal preset's (the name aside)."""
+        ideal = _ideal()
+        return all(getattr(self, g) == getattr(ideal, g) for g in GROUPS)
 
 
 # loading -----------------------------------------------------------------------------------------------
@@ -240,6 +243,11 @@ def profile_from_dict(d: dict, name: str, where: str) -> CellProfile:
 
 
 _CACHE: dict[str, CellProfile] = {}
+
+
+@functools.lru_cache(maxsize=1)
+def _ideal() -> CellProfile:
+    return load_profile("ideal")
 
 
 def load_profile(spec: str | CellProfile | None = "ideal") -> CellProfile:

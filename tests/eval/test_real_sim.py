@@ -278,6 +278,12 @@ def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
     out = capsys.readouterr().out
     for r in doc["rows"]:
         assert f"{r['point']:<16} heuristic        {r['exec_su']:9.2f}" in out
+    # a sweep killed after its first two cells resumes with the third; the rows equal the full run's
+    js = tmp_path / "real_sweep_noise.json"
+    js.write_text(json.dumps({**doc, "rows": doc["rows"][:2]}))
+    assert real_sim.main([*argv, "--resume"]) == 0
+    assert json.loads(js.read_text())["rows"] == doc["rows"]
+    assert real_sim.main([*argv, "--seed", "4", "--resume"]) == 2  # other settings: refused
 
 
 def test_the_main_jobs_runner_on_a_replayed_cell(tmp_path):
