@@ -5,9 +5,13 @@ set and mounts the D435i (assets/d435i/d435i.xml when present)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 from dm_control import composer, mjcf
+
+if TYPE_CHECKING:
+    import mujoco
 
 CELL_XML = Path(__file__).resolve().parent.parent / "assets" / "cell" / "cell.xml"
 D435I_XML = Path(__file__).resolve().parent.parent / "assets" / "d435i" / "d435i.xml"

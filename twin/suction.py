@@ -154,7 +154,6 @@ class Suction:
         eq = self.welds[slot]
         cb, bb = self.cup_body, self.box_bodies[slot]
         Rc = d.xmat[cb].reshape(3, 3)
-        Rb = d.xmat[bb].reshape(3, 3)
         relpos = Rc.T @ (d.xpos[bb] - d.xpos[cb])
         qc_inv = np.zeros(4)
         mujoco.mju_negQuat(qc_inv, d.xquat[cb])

@@ -144,7 +144,7 @@ def test_rules_paper_sets_grid_and_noise_and_rejects_conflicts(tmp_path, capsys)
     with pytest.raises(SystemExit):
         train.parse_args(["teacher", "--rules", "paper", "--support", "0.9"])
     assert "--rules paper fixes --support 0.5" in capsys.readouterr().err
-    t = run("teacher", tmp_path / "t", "--total-steps", "256")  # literal teacher
+    run("teacher", tmp_path / "t", "--total-steps", "256")  # literal teacher
     with pytest.raises(SystemExit):
         train.main(["student", "--rules", "paper", "--teacher", str(tmp_path / "t" / "checkpoint.pt"), "--total-steps", "256",
                     "--run-dir", str(tmp_path / "s"), "--no-progress"])

@@ -103,7 +103,7 @@ def test_true_heightmap_of_a_tilted_box():
     t = true_heightmap(Boxes(c[None], R[None], h[None]), RULE)
     sub = RULE.sub_m
     for i, j in [(75, 75), (60, 85), (90, 65), (75, 80)]:
-        x, y = (i + 0.5) * sub, (j + 0.5) * sub
+        y = (j + 0.5) * sub
         assert t.sub_m[i, j] == pytest.approx(c[2] + h[2] / np.cos(a) + np.tan(a) * (y - c[1]), abs=1e-9)
     assert t.sub_m[5, 5] == 0.0 and t.sub_m[75, 20] == 0.0  # floor beside it
     # the cell height is the median over the cell: level of the surface at the cell centre (y = 0.155 m)

@@ -58,7 +58,7 @@ def test_cup_on_an_edge_does_not_seal_and_the_box_stays():
 def test_overload_drops_the_box():
     weak = VacuumSpec(vacuum=2e3)  # 2 kPa: ~2.4 N hold, less than a 0.5 kg box's weight
     tw = PackingTwin(seed=5, max_boxes=1, sequence=[4], vacuum=weak)
-    slot = tw.present_next()
+    tw.present_next()
     res = tw.pick()
     assert res is not None and res.outcome is Outcome.DROPPED
     assert tw.suction.held is None
