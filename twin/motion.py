@@ -198,6 +198,7 @@ class Executor:
         # the servos hold where the joints are until the first set-point arrives
         self._pending = deque([d.qpos[self.qadr].copy() for _ in range(int(delay_steps))]) if delay_steps > 0 else None
         self.substeps = max(1, int(round(spec.ik_dt / m.opt.timestep)))
+        self._ramp = (np.arange(1, self.substeps + 1) / self.substeps)[:, None]  # substep fractions u = k / substeps
         # velocity feed-forward through the position servo: ctrl = q_ref + (kv/kp) qdot_ref makes
         # kp (ctrl - q) - kv qdot = kp (q_ref - q) + kv (qdot_ref - qdot)
         self.ff = -m.actuator_biasprm[self.act, 2] / m.actuator_gainprm[self.act, 0]
@@ -229,16 +230,20 @@ class Executor:
         qdot = (q_to - q_from) / self.spec.ik_dt
         qdot_prev = self._qdot_prev
         self._qdot_prev = qdot
-        for k in range(1, self.substeps + 1):
-            u = k / self.substeps
-            self.q_ref = q_from + (q_to - q_from) * u
-            # feed-forward velocity blended across the tick: a step in it would jolt the arm every tick
-            self.command(self.q_ref + self.ff * (qdot_prev + (qdot - qdot_prev) * u))
-            mujoco.mj_step(self.m, self.d)
-            if self.suction.held is not None and self.suction.update(self.d):
+        u = self._ramp
+        # every substep's set-point at once: the same element-wise arithmetic as one substep at a time
+        q_ref = q_from + (q_to - q_from) * u
+        # feed-forward velocity blended across the tick: a step in it would jolt the arm every tick
+        ctrl = q_ref + self.ff * (qdot_prev + (qdot - qdot_prev) * u)
+        m, d, suction, on_step = self.m, self.d, self.suction, self.on_step
+        for k in range(self.substeps):
+            self.q_ref = q_ref[k]
+            self.command(ctrl[k])
+            mujoco.mj_step(m, d)
+            if suction.held is not None and suction.update(d):
                 self.dropped = True
-            if self.on_step is not None:
-                self.on_step(self.d)
+            if on_step is not None:
+                on_step(d)
             if until is not None and until():
                 return True
         return False

@@ -15,6 +15,7 @@ sum(load_i / limit_i), low-passed with filter_tau, above 1 releases the box: a s
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -98,6 +99,9 @@ class Suction:
         self.held: int | None = None
         self._filtered = 0.0
         self._vec = np.zeros(0)
+        self._ne_set = 0  # how many leading entries of _vec hold equality forces
+        self._views_of = None  # the MjData whose array views _views holds
+        self._views = ()
         self._res = np.zeros(model.nv)
         self._alpha = min(1.0, model.opt.timestep / spec.filter_tau)
         # the box geom's body may hang under the body that carries the free joint (composer frames)
@@ -190,23 +194,33 @@ class Suction:
             return Load(0.0, 0.0, 0.0, 0.0, self._filtered)
         if self._vec.shape[0] != nefc:
             self._vec = np.zeros(nefc)
-        else:
-            self._vec[:] = 0.0
+        elif self._ne_set > ne:
+            self._vec[ne:self._ne_set] = 0.0
         self._vec[:ne] = d.efc_force[:ne]
+        self._ne_set = ne
         mujoco.mj_mulJacTVec(self.m, d, self._res, self._vec)
+        if d is not self._views_of:  # fixed-size MjData arrays: views taken once per MjData
+            self._views_of = d
+            self._views = d.xmat, d.xpos, d.site_xmat, d.site_xpos
+        xmat, xpos, site_xmat, site_xpos = self._views
         jb = self._joint_body[self.held]               # body carrying the box's free joint
         dof = self._dof[self.held]
-        f = self._res[dof:dof + 3]                     # world-frame force at that body's origin
-        Rb = d.xmat[jb].reshape(3, 3)
-        tau_o = Rb @ self._res[dof + 3:dof + 6]        # free-joint torques are in the body frame
-        r = d.site_xpos[self.tcp] - d.xpos[jb]
-        rxf = np.array([r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]])
-        tau_c = tau_o - rxf                            # moment about the cup centre
-        axis = d.site_xmat[self.tcp][2::3]             # cup axis (third column)
-        pull = -float(f @ axis)                        # force pulling the box towards the cup
-        shear = float(np.linalg.norm(f + pull * axis))
-        tc = float(tau_c @ axis)
-        peel = float(np.linalg.norm(tau_c - tc * axis))
+        # 3-vector algebra on Python floats: a dozen tiny numpy calls would cost more than the physics step
+        fx, fy, fz, tx, ty, tz = self._res[dof:dof + 6].tolist()   # world-frame force at that body's origin
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = xmat[jb].tolist()
+        # free-joint torques are in the body frame
+        ox, oy, oz = r00 * tx + r01 * ty + r02 * tz, r10 * tx + r11 * ty + r12 * tz, r20 * tx + r21 * ty + r22 * tz
+        px, py, pz = site_xpos[self.tcp].tolist()
+        bx, by, bz = xpos[jb].tolist()
+        rx, ry, rz = px - bx, py - by, pz - bz
+        # moment about the cup centre
+        cx, cy, cz = ox - (ry * fz - rz * fy), oy - (rz * fx - rx * fz), oz - (rx * fy - ry * fx)
+        S = site_xmat[self.tcp].tolist()
+        ax, ay, az = S[2], S[5], S[8]                  # cup axis (third column)
+        pull = -(fx * ax + fy * ay + fz * az)          # force pulling the box towards the cup
+        shear = math.sqrt((fx + pull * ax) ** 2 + (fy + pull * ay) ** 2 + (fz + pull * az) ** 2)
+        tc = cx * ax + cy * ay + cz * az
+        peel = math.sqrt((cx - tc * ax) ** 2 + (cy - tc * ay) ** 2 + (cz - tc * az) ** 2)
         s = self.spec
         normal = s.hold_force + max(-pull, 0.0)  # a box pressed onto its support loads the lip harder
         ratio = max(pull, 0.0) / s.hold_force + shear / (s.friction * normal) + peel / (normal * s.cup_radius / 2)

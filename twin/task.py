@@ -578,11 +578,14 @@ class PackingTwin:
 
     def _box_touches(self) -> bool:
         """The held box touches anything but the cup."""
-        g, cup = self.h.box_geom[self.current], self.h.cup_geom
-        cg = self.d.contact.geom[: self.d.ncon]
-        mine = (cg[:, 0] == g) ^ (cg[:, 1] == g)
-        other = np.where(cg[:, 0] == g, cg[:, 1], cg[:, 0])
-        return bool(np.any(mine & (other != cup)))
+        n = self.d.ncon
+        if n == 0:
+            return False
+        g, cup = int(self.h.box_geom[self.current]), int(self.h.cup_geom)
+        for a, b in self.d.contact.geom[:n].tolist():  # a plain loop: ncon is small, numpy calls cost more
+            if (a == g and b != g and b != cup) or (b == g and a != g and a != cup):
+                return True
+        return False
 
     def _away_from_contacts(self, g: int) -> tuple[np.ndarray | None, bool]:
         """(unit xy direction that moves box geom g off what it touches, or None; whether any contact
