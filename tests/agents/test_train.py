@@ -13,7 +13,7 @@ from agents import train
 from agents.nets import CriticNet
 
 TINY = ["--env", "env1", "--num-envs", "16", "--rollout-len", "8", "--minibatch", "64", "--epochs", "1",
-        "--eval-episodes", "8", "--no-progress"]
+        "--eval-episodes", "8", "--no-progress", "--threads", "1"]
 
 
 def run(algo, tmp, *extra):
@@ -205,7 +205,7 @@ def test_a_short_run_learns_beyond_random(tmp_path):
 
     zhao = "assets/boxes/zhao-rs.json"
     args = train.parse_args(["ppo", "--env", zhao, "--num-envs", "64", "--rollout-len", "16", "--minibatch", "256",
-                             "--total-steps", "8192", "--eval-every", "8", "--eval-episodes", "128", "--no-progress",
+                             "--total-steps", "8192", "--eval-every", "8", "--eval-episodes", "128", "--no-progress", "--threads", "1",
                              "--run-dir", str(tmp_path / "p")])
     s = train.train(args)
     gen = torch.Generator().manual_seed(0)

@@ -7,7 +7,7 @@ from twin import finetune
 def test_a_short_finetune_updates_the_agent_and_saves_a_loadable_checkpoint(tmp_path):
     init = "agents/checkpoints/env2_student.pt"
     run = tmp_path / "ft"
-    assert finetune.main(["--init", init, "--workers", "1", "--total-steps", "4", "--rollout-len", "4", "--minibatch", "4",
+    assert finetune.main(["--init", init, "--workers", "1", "--threads", "1", "--total-steps", "4", "--rollout-len", "4", "--minibatch", "4",
                           "--max-boxes", "3", "--noise", "none", "--eval-every", "0", "--run-dir", str(run), "--seed", "1",
                           "--no-progress"]) == 0
     ck = torch.load(run / "checkpoint.pt", weights_only=False)
