@@ -92,7 +92,7 @@ class Args:
     eval_episodes: int = 128
     eval_seed: int = 10_000
     ckpt_every: int = 10  # iterations between checkpoints
-    max_wall_s: float = 0.0  # stop (with a checkpoint) after this much training wall time; 0: no limit
+    max_wall_s: float = 0.0  # stop (with a checkpoint) once the run has this much training wall time, counting what --resume / --init-continue carry; 0: no limit
     run_dir: str = ""  # default runs/<algo>_<env>_s<seed>
     resume: bool = False
     progress: bool = True
@@ -527,6 +527,10 @@ def train(args: Args, env_factory=None) -> dict:
             ours = {k: getattr(args, k) for k in t_cfg}
             raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {flags}")
         critic_net.load_state_dict(teacher["critic"])  # the student's critic starts as the teacher's; it keeps training
+    if args.max_wall_s and state["wall_s"] >= args.max_wall_s and state["step"] < args.total_steps:
+        came = "--resume" if resumed is not None else "--init-continue"
+        raise CheckpointError(f"--max-wall-s {args.max_wall_s:g} is already spent: the run carries {state['wall_s']:.0f} s of "
+                              f"training wall time from {came} (the budget counts the whole run); raise --max-wall-s")
 
     probe_env = make_env(args.env, grid_rules(args), 1, args.seed, "cpu")
     action_spec = probe_env.action_spec
@@ -760,6 +764,10 @@ def run_main(args: Args, env_factory=None):
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
     print(json.dumps({"run_dir": args.run_dir, **state}))
+    if args.max_wall_s and state["step"] < args.total_steps and "interrupted_by" not in state:
+        print(f"agents.train: stopped by --max-wall-s {args.max_wall_s:g} at step {state['step']} of {args.total_steps} "
+              f"({state['wall_s']:.0f} s of training wall time in the run); continue with --resume and a larger --max-wall-s",
+              file=sys.stderr)
     if "interrupted_by" in state:
         sig = state["interrupted_by"]
         print(f"agents.train: stopped by {signal.Signals(sig).name} at step {state['step']} of {args.total_steps}; "

@@ -253,3 +253,18 @@ def test_feas_focus_reweights_only_the_feasibility_loss(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train.main(["ppo", *TINY, "--feas-focus", "-1", "--run-dir", str(tmp_path / "c")])
     assert ">= 0" in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_max_wall_s_counts_the_whole_run_and_a_spent_budget_is_refused(tmp_path, capsys):
+    """A run stopped by its wall budget says so (exit 0, the step it reached); resuming it with the budget already
+    spent is a one-line error before any training, and the checkpoint is left as it was."""
+    argv = ["ppo", *TINY, "--total-steps", "4096", "--max-wall-s", "0.001", "--run-dir", str(tmp_path / "w")]
+    train.main(argv)
+    err = capsys.readouterr().err
+    assert "stopped by --max-wall-s 0.001 at step 128 of 4096" in err and "continue with --resume" in err
+    before = (tmp_path / "w" / "checkpoint.pt").read_bytes()
+    with pytest.raises(SystemExit) as e:
+        train.main([*argv, "--resume"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and err[-1].startswith("error: --max-wall-s 0.001 is already spent") and "Traceback" not in "".join(err)
+    assert (tmp_path / "w" / "checkpoint.pt").read_bytes() == before
