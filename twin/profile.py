@@ -15,7 +15,6 @@ a group whose values are zero draws nothing, so `ideal` leaves every other rando
 """
 from __future__ import annotations
 
-import functools
 import json
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -165,8 +164,8 @@ class CellProfile:
         return None if s <= 0 else rng.normal(0.0, np.deg2rad(s), n)
 
     def is_ideal(self) -> bool:
-        """Whether every group equals the ideal preset's (the name aside)."""
-        ideal = _ideal()
+        """Whether every group equals the ideal preset's (the name aside); load_profile caches the preset."""
+        ideal = load_profile("ideal")
         return all(getattr(self, g) == getattr(ideal, g) for g in GROUPS)
 
 
@@ -243,11 +242,6 @@ def profile_from_dict(d: dict, name: str, where: str) -> CellProfile:
 
 
 _CACHE: dict[str, CellProfile] = {}
-
-
-@functools.lru_cache(maxsize=1)
-def _ideal() -> CellProfile:
-    return load_profile("ideal")
 
 
 def load_profile(spec: str | CellProfile | None = "ideal") -> CellProfile:
