@@ -150,8 +150,10 @@ class MotionSpec:
     wall (the box then slides down the wall face, and at 0.15 m/s the friction peeled the cup off R16-16-10 in
     2 of 24 empty-bin placements against the x = W wall, 0 of 24 at 0.05 m/s); support_tol: [m] a contact from below counts as the support
     up to this far above the planned support (a surface reads as its level up to 2.5 mm above it,
-    twin.heightmap.CellRule), higher it is an obstacle's edge; nudge / backoff: [m] sideways shift away from an obstacle met in the descent (env2r
-    boxes have 1-3 mm of slack per side in their cells), and the lift before retrying; max_nudges: retries per placement; settle: [s] after release before
+    twin.heightmap.CellRule), higher it is an obstacle's edge; nudge / backoff: [m] the largest sideways shift away from an obstacle met in the descent (env2r
+    boxes have 1-3 mm of slack per side in their cells), and the lift before retrying; nudge_margin: [m] a
+    shift clears the footprint overlap with the obstacle by this much (so a box resting against a wall
+    moves 0.5 mm, not the full nudge: three full nudges pushed a carton 4.8 mm off its slot); max_nudges: retries per placement; settle: [s] after release before
     the outcome is read;
     ik_dt: [s] IK and set-point period (set-points are interpolated linearly between IK ticks).
     """
@@ -170,6 +172,7 @@ class MotionSpec:
     wall_guard_speed: float = 0.05
     support_tol: float = 0.004
     nudge: float = 0.0015
+    nudge_margin: float = 0.0005
     backoff: float = 0.003
     max_nudges: int = 3
     settle: float = 0.3

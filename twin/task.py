@@ -534,7 +534,7 @@ class PackingTwin:
                     return res(Outcome.DROPPED, f"vacuum let go in the {phase} descent")
                 if st != MoveStatus.STOPPED:
                     break
-                away, side = self._away_from_contacts(g)
+                away, side, depth = self._away_from_contacts(g)
                 self._freeze()
                 pos_now, R_now = self.box_pose(slot)
                 bottom_now = pos_now[2] - float(np.abs(R_now[2]) @ half) + 2 * hz_err  # top face - catalogue height
@@ -542,7 +542,7 @@ class PackingTwin:
                 if on_support or nudges >= s.max_nudges or away is None:
                     break  # on its support (or out of retries): release here
                 nudges += 1
-                shift = away * s.nudge
+                shift = away * min(depth + s.nudge_margin, s.nudge)  # just clear the overlap, at most nudge
                 tcp_place[:2] += shift
                 aim[:2] += shift
                 p_now, _ = ex.tcp_target_now()
@@ -587,16 +587,17 @@ class PackingTwin:
                 return True
         return False
 
-    def _away_from_contacts(self, g: int) -> tuple[np.ndarray | None, bool]:
+    def _away_from_contacts(self, g: int) -> tuple[np.ndarray | None, bool, float]:
         """(unit xy direction that moves box geom g off what it touches, or None; whether any contact
-        pushes mostly sideways: a wall or a neighbour's face). For each touched box geom (walls are box
-        geoms too) the two world-aligned footprints overlap least along the axis to move on, away from
-        the other's centre."""
+        pushes mostly sideways: a wall or a neighbour's face; [m] the largest footprint overlap along
+        the axes moved on, 0 when only faces touch). For each touched box geom (walls are box geoms
+        too) the two world-aligned footprints overlap least along the axis to move on, away from the
+        other's centre."""
         n = self.d.ncon
         cg = self.d.contact.geom[:n]
         sel = ((cg[:, 0] == g) | (cg[:, 1] == g)) & (cg[:, 0] != self.h.cup_geom) & (cg[:, 1] != self.h.cup_geom)
         if not sel.any():
-            return None, False
+            return None, False, 0.0
         side = bool(np.any(np.abs(self.d.contact.frame[:n][sel][:, 2]) < 0.7))
 
         def aabb(geom):
@@ -605,6 +606,7 @@ class PackingTwin:
 
         ca, ea = aabb(g)
         v = np.zeros(2)
+        depth = 0.0
         for other in {int(b) if a == g else int(a) for a, b in cg[sel]}:
             if self.m.geom_type[other] != mujoco.mjtGeom.mjGEOM_BOX:
                 continue
@@ -612,8 +614,9 @@ class PackingTwin:
             overlap = ea + eb - np.abs(ca - cb)
             k = int(np.argmin(overlap))
             v[k] += np.sign(ca[k] - cb[k]) or 1.0
+            depth = max(depth, float(overlap[k]))
         norm = float(np.linalg.norm(v))
-        return (v / norm if norm > 1e-6 else None), side
+        return (v / norm if norm > 1e-6 else None), side, depth
 
     def _freeze(self) -> None:
         """Hold the arm where it is: IK and servo set-point to the measured joints."""
