@@ -44,6 +44,16 @@ from agents.nets import ActorNet, CriticNet, net_config
 
 CKPT_FORMAT = "boxtwin.h2rl/1"
 ALGOS = ("teacher", "student", "ppo")
+LR_SCHEDULES = ("constant", "linear")
+
+
+def scheduled_lr(args: "Args", step: int, start_step: int) -> float:
+    """The learning rate for the update after `step` env steps: constant, or linear from args.lr at
+    start_step (where this run or --init-continue leg began) to args.lr_end at args.total_steps."""
+    if args.lr_schedule == "constant" or args.total_steps <= start_step:
+        return args.lr
+    left = min(max(1.0 - (step - start_step) / (args.total_steps - start_step), 0.0), 1.0)
+    return args.lr_end + (args.lr - args.lr_end) * left
 
 
 @dataclass
@@ -61,6 +71,8 @@ class Args:
     epochs: int = 2  # PPO / TD epochs per batch
     minibatch: int = 512
     lr: float = 1e-3
+    lr_schedule: str = "constant"  # constant | linear: from --lr at the run's first step (an --init-continue leg's included) to --lr-end at --total-steps
+    lr_end: float = 0.0  # --lr-schedule linear: the learning rate at --total-steps
     gamma: float = 1.0
     lmbda: float = 0.95  # GAE lambda (PPO) and TD(lambda) (teacher)
     clip: float = 0.2
@@ -169,6 +181,12 @@ def parse_args(argv=None) -> Args:
         p.error(f"--features {args.features}: choose one of {', '.join(FEATURES)}")
     if args.arch not in ARCHS:
         p.error(f"--arch {args.arch}: choose one of {', '.join(ARCHS)}")
+    if args.lr_schedule not in LR_SCHEDULES:
+        p.error(f"--lr-schedule {args.lr_schedule}: choose one of {', '.join(LR_SCHEDULES)}")
+    if not (args.lr > 0 and 0 <= args.lr_end <= args.lr):
+        p.error(f"--lr {args.lr:g} --lr-end {args.lr_end:g}: give 0 < --lr and 0 <= --lr-end <= --lr")
+    if "--lr-end" in given and args.lr_schedule == "constant":
+        p.error("--lr-end is the end of a schedule; add --lr-schedule linear or drop the flag")
     if args.threads < 0:
         p.error(f"--threads {args.threads}: give a count >= 1, or 0 for one per core")
     args.threads = args.threads or os.cpu_count() or 1
@@ -487,7 +505,8 @@ def train(args: Args, env_factory=None) -> dict:
     actor_net, critic_net = make_nets(args, bin_size)
     critic = build_critic(critic_net)
 
-    state = {"step": 0, "iteration": 0, "wall_s": 0.0, "eval_su": None, "best_eval_su": None, "stage_s": {}}
+    state = {"step": 0, "iteration": 0, "wall_s": 0.0, "eval_su": None, "best_eval_su": None, "stage_s": {},
+             "lr_start_step": None}
     resumed = None
     init_logs = None
     if args.resume:
@@ -527,6 +546,8 @@ def train(args: Args, env_factory=None) -> dict:
             ours = {k: getattr(args, k) for k in t_cfg}
             raise CheckpointError(f"--teacher {args.teacher} has a critic with {t_cfg}, this student {ours}; pass {flags}")
         critic_net.load_state_dict(teacher["critic"])  # the student's critic starts as the teacher's; it keeps training
+    if resumed is None or state["lr_start_step"] is None:
+        state["lr_start_step"] = state["step"]  # a schedule runs over this run (or this --init-continue leg)
     if args.max_wall_s and state["wall_s"] >= args.max_wall_s and state["step"] < args.total_steps:
         came = "--resume" if resumed is not None else "--init-continue"
         raise CheckpointError(f"--max-wall-s {args.max_wall_s:g} is already spent: the run carries {state['wall_s']:.0f} s of "
@@ -634,6 +655,10 @@ def train(args: Args, env_factory=None) -> dict:
             n = data.numel()
             sus = tracker(data)
             metrics = {}
+            lr = scheduled_lr(args, state["step"], state["lr_start_step"])
+            for group in optim.param_groups:
+                group["lr"] = lr
+            metrics["train/lr"] = lr
             t0 = time.perf_counter()
             if args.algo == "teacher":
                 with torch.no_grad():

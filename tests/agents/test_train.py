@@ -268,3 +268,26 @@ def test_max_wall_s_counts_the_whole_run_and_a_spent_budget_is_refused(tmp_path,
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and err[-1].startswith("error: --max-wall-s 0.001 is already spent") and "Traceback" not in "".join(err)
     assert (tmp_path / "w" / "checkpoint.pt").read_bytes() == before
+
+
+def test_linear_lr_schedule_runs_over_each_leg(tmp_path):
+    """--lr-schedule linear: the last of 3 updates (128 frames each) of a 384-step run uses lr / 3; an
+    --init-continue leg to 768 steps restarts the schedule at its own first step; --resume keeps it."""
+    lin = ["--lr-schedule", "linear", "--lr", "3e-3", "--eval-every", "0"]
+    run("ppo", tmp_path / "a", "--total-steps", "384", *lin)
+    ck = train.load_checkpoint(tmp_path / "a" / "checkpoint.pt")
+    assert ck["step"] == 384 and ck["lr_start_step"] == 0
+    assert ck["optim"]["param_groups"][0]["lr"] == pytest.approx(1e-3)
+    run("ppo", tmp_path / "b", "--total-steps", "512", "--init", str(tmp_path / "a" / "checkpoint.pt"), "--init-continue", *lin)
+    ck = train.load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert ck["step"] == 512 and ck["lr_start_step"] == 384
+    assert ck["optim"]["param_groups"][0]["lr"] == pytest.approx(3e-3)  # the leg's one update starts at --lr
+    run("ppo", tmp_path / "b", "--total-steps", "640", "--resume", *lin)
+    ck = train.load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert ck["lr_start_step"] == 384
+    assert ck["optim"]["param_groups"][0]["lr"] == pytest.approx(3e-3 * (1 - 128 / 256))
+    with open(tmp_path / "b" / "logs" / "scalars" / "train" / "lr.csv") as f:
+        assert [float(r[1]) for r in csv.reader(f)][-2:] == pytest.approx([3e-3, 1.5e-3])
+    assert train.scheduled_lr(train.parse_args(["ppo", *lin, "--total-steps", "100"]), 100, 0) == 0.0
+    with pytest.raises(SystemExit):
+        train.parse_args(["ppo", "--lr-end", "1e-4"])
