@@ -120,3 +120,21 @@ def test_a_box_out_of_reach_is_ik_failed():
     mujoco.mj_forward(tw.m, tw.d)
     r = tw.pick()
     assert r is not None and r.outcome is Outcome.IK_FAILED and "approach" in r.detail
+
+
+@pytest.mark.parametrize("overlap_mm", [0.3, 1.0])
+def test_contact_escape_reports_direction_and_overlap_depth(overlap_mm):
+    """A box pressed into the x = 0 wall by overlap_mm: the escape is +x, sideways, with the overlap depth
+    (the guarded descent shifts by that + MotionSpec.nudge_margin, at most MotionSpec.nudge)."""
+    tw = PackingTwin(seed=1, max_boxes=1, sequence=[4])
+    c, o = tw.c, tw.bin_origin
+    g = int(tw.h.box_geom[0])
+    half = tw.m.geom_size[g]
+    tw.task.place_directly(tw.m, tw.d, 0, o + np.array([half[0] - overlap_mm * 1e-3, 8 * c, half[2] + 0.01]), 0.0)
+    mujoco.mj_forward(tw.m, tw.d)
+    away, side, depth = tw._away_from_contacts(g)
+    np.testing.assert_allclose(away, [1.0, 0.0], atol=1e-9)
+    assert side and depth == pytest.approx(overlap_mm * 1e-3, abs=1e-5)
+    tw.task.place_directly(tw.m, tw.d, 0, o + np.array([8 * c, 8 * c, half[2] + 0.01]), 0.0)
+    mujoco.mj_forward(tw.m, tw.d)
+    assert tw._away_from_contacts(g) == (None, False, 0.0)  # touching nothing
