@@ -79,7 +79,8 @@ def evaluate_run(run: Path, env: str, rules: str, episodes: int, seed: int) -> d
 
     ck = load_checkpoint(run / "checkpoint.pt")
     agent = LearnedAgent(ck)
-    r = evaluate(agent, load_box_set(env), episodes, seed=seed, rules=get_ruleset(rules).rules)
+    rotation = ck["args"].get("rotation", "on") == "on"  # a row may train with --rotation off: evaluate it so
+    r = evaluate(agent, load_box_set(env), episodes, seed=seed, rules=get_ruleset(rules, rotation=rotation).rules)
     return {"step": ck["step"], "wall_s": ck["wall_s"], "su": r.su, "compactness": r.compactness}
 
 
