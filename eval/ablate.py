@@ -36,7 +36,7 @@ def _ckpt_step(run: Path) -> int:
 def train_command(a, row_flags: str, seed: int, run: Path, threads: int) -> list[str]:
     cmd = [sys.executable, "-m", "agents.train", a.algo, "--env", a.env, "--rules", a.rules, "--seed", str(seed),
            "--total-steps", str(a.steps), "--threads", str(threads), "--run-dir", str(run), "--no-progress",
-           *shlex.split(row_flags)]
+           *shlex.split(row_flags.replace("{seed}", str(seed)))]
     if a.algo == "student":
         cmd += ["--teacher", a.teacher.format(seed=seed)]
     if (run / "checkpoint.pt").is_file():
@@ -87,7 +87,8 @@ def evaluate_run(run: Path, env: str, rules: str, episodes: int, seed: int) -> d
 def table(doc: dict) -> str:
     from agents.stats import seed_interval
 
-    lines = [f"{doc['env']}, rules {doc['rules']}, {doc['algo']}, {doc['steps']:,} steps, seeds "
+    lines = [f"{doc['env']}, rules {doc['rules']}, {doc['algo']}, {doc['steps']:,} steps" +
+             (f" ({doc['label']})" if doc.get("label") else "") + ", seeds "
              f"{', '.join(map(str, doc['seeds']))}; greedy, env mask, {doc['eval_episodes']} episodes of seed "
              f"{doc['eval_seed']}; mean over seeds and episodes [95 % bootstrap CI across seeds]", "",
              "| row | flags | SU % (volume) | SU % (compactness) | per seed (volume) | wall per run |",
@@ -111,7 +112,9 @@ def main(argv=None) -> int:
     p.add_argument("--teacher", default="", help="student: teacher checkpoint path, {seed} is replaced by the seed")
     p.add_argument("--steps", type=int, default=100_000, help="env steps per run")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    p.add_argument("--row", action="append", default=[], metavar="NAME=FLAGS", help="a row: name and agents.train flags")
+    p.add_argument("--row", action="append", default=[], metavar="NAME=FLAGS",
+                   help="a row: name and agents.train flags; {seed} is replaced by the seed (e.g. in --init PATH)")
+    p.add_argument("--label", default="", help="what the table is about, shown in its title (e.g. 'continued from 1.6M steps')")
     p.add_argument("--jobs", type=int, default=1, help="trainings at once (threads each: cores / jobs)")
     p.add_argument("--eval-episodes", type=int, default=500)
     p.add_argument("--eval-seed", type=int, default=10_000, help="the training runs' evaluation seed (not 0)")
@@ -157,7 +160,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     doc = {"env": a.env, "rules": a.rules, "algo": a.algo, "steps": a.steps, "seeds": a.seeds,
-           "eval_episodes": a.eval_episodes, "eval_seed": a.eval_seed, "rows": {}}
+           "eval_episodes": a.eval_episodes, "eval_seed": a.eval_seed, "label": a.label, "out": a.out, "rows": {}}
     for name, flags in rows:
         doc["rows"][name] = {"flags": flags, "runs": {
             str(s): evaluate_run(out / name / f"s{s}", a.env, a.rules, a.eval_episodes, a.eval_seed) for s in a.seeds}}

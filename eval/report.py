@@ -199,9 +199,11 @@ def render(results: Path = RESULTS) -> str:
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
-        out += [f"## Ablation: {doc['env']}, rules {doc['rules']}", "",
+        label = f" --label '{doc['label']}'" if doc.get("label") else ""
+        out += [f"## Ablation: {doc['env']}, rules {doc['rules']}" + (f", {doc['label']}" if doc.get("label") else ""), "",
                 f"`python -m eval.ablate --env {doc['env']} --rules {doc['rules']} --algo {doc['algo']} --steps {doc['steps']} "
-                f"--seeds {' '.join(map(str, doc['seeds']))} {rows} --out runs/ablation/{doc['env']}-{doc['rules']}`", "",
+                f"--seeds {' '.join(map(str, doc['seeds']))} {rows}{label} "
+                f"--out {doc.get('out') or 'runs/ablation/' + doc['env'] + '-' + doc['rules']}`", "",
                 ablate.table(doc)]
     for f in sorted(results.glob("learners_*.json")):
         doc = _load(f)
