@@ -39,9 +39,21 @@ def train_command(a, row_flags: str, seed: int, run: Path, threads: int) -> list
            *shlex.split(row_flags.replace("{seed}", str(seed)))]
     if a.algo == "student":
         cmd += ["--teacher", a.teacher.format(seed=seed)]
-    if (run / "checkpoint.pt").is_file():
-        cmd.append("--resume")
+    if (run / "checkpoint.pt").is_file():  # resume; a row's --init [--init-continue] already started this run
+        cmd = _without_init(cmd) + ["--resume"]
     return cmd
+
+
+def _without_init(cmd: list[str]) -> list[str]:
+    out, skip = [], False
+    for tok in cmd:
+        if skip:
+            skip = False
+        elif tok == "--init":
+            skip = True
+        elif not (tok.startswith("--init=") or tok in ("--init-continue", "--no-init-continue")):
+            out.append(tok)
+    return out
 
 
 def run_all(jobs: list[tuple[str, list[str], Path]], parallel: int) -> None:

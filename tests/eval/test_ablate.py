@@ -39,3 +39,18 @@ def test_a_row_continues_each_seeds_own_checkpoint(tmp_path):
     for s in (1, 2):
         ck = load_checkpoint(tmp_path / "b" / "cont" / f"s{s}" / "checkpoint.pt")
         assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith(f"a/s{s}/checkpoint.pt")
+
+
+def test_a_continuation_row_resumes_without_its_init_flags(tmp_path):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"")
+
+    class A:
+        algo, env, rules, steps, teacher = "ppo", "zhao-rs", "zhao2021", 256, ""
+
+    cmd = ablate.train_command(A, "--init x/s{seed}/checkpoint.pt --init-continue --lr 1e-4", 2, run, 1)
+    assert "--init" not in cmd and "--init-continue" not in cmd and cmd[-3:] == ["--lr", "1e-4", "--resume"]
+    (run / "checkpoint.pt").unlink()
+    cmd = ablate.train_command(A, "--init x/s{seed}/checkpoint.pt --init-continue", 2, run, 1)
+    assert cmd[-3:] == ["--init", "x/s2/checkpoint.pt", "--init-continue"]
