@@ -57,6 +57,7 @@ class Setup:
     track_bin: bool = False     # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the bin's rim in every frame
     frames: int = 1             # depth frames per decision, fused by a per-sub-cell median (Perception.fused_sub_heights)
     profile: object = None      # twin.profile.CellProfile: how imperfect the twin's cell is (None: ideal)
+    anchor_mm: float = 0.0      # twin.perception.Perception(anchor_m=...): heights this near the plan's level read it; 0 = off
 
 
 def make_perception(setup: Setup):
@@ -69,8 +70,8 @@ def make_perception(setup: Setup):
     if setup.track_bin:
         from twin.bin_pose import TrackingPerception
 
-        return TrackingPerception(setup.calibration, rule, opening=setup.opening)
-    return Perception(setup.calibration, rule, opening=setup.opening)
+        return TrackingPerception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000)
+    return Perception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000)
 
 
 def episode_sequence(setup: Setup, episode: int) -> list[int]:
@@ -452,13 +453,14 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
                 f"{int((diff < 0).sum())} below the true one")
 
     last = [None]  # the previous frame's perception: a hole keeps the height last seen there
+    expected = np.zeros((W, L), np.int64)  # the levels the executed placements should have built (plan anchor)
 
     def sense():
         frame = cell.observe()
         depth = frame.depth
         if setup.frames > 1:  # more frames of the same still scene, fused by perception
             depth = np.stack([depth] + [cell.observe().depth for _ in range(setup.frames - 1)])
-        last[0] = perception(depth, prior=last[0])
+        last[0] = perception(depth, prior=last[0], expected=expected if setup.anchor_mm > 0 else None)
         if observer is not None:
             observer(frame.depth, last[0], cell)
         return frame.depth, last[0].heightmap, cell.true_heightmap(), frame.rgb
@@ -525,6 +527,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
             wp, lp = (sku.cells[1], sku.cells[0]) if r else (sku.cells[0], sku.cells[1])
             sup = int(perceived[x:x + wp, y:y + lp].max())
             res = cell.execute((r, x, y), support_cells=sup).result
+            expected[x:x + wp, y:y + lp] = sup + sku.cells[2]
             if buf:
                 cur, next_arrival = next_arrival, next_arrival + 1
             grid_ok = None
@@ -667,8 +670,8 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
-               "track_bin", "frames", "profile")
-RESUME_DEFAULTS = {"frames": 1, "profile": "ideal"}  # keys that files written before them lack
+               "track_bin", "frames", "profile", "anchor_mm")
+RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -771,6 +774,9 @@ def make_setup(args) -> Setup:
     except BoxSetError as e:
         raise RealSimError(f"--boxes: {e}") from None
     twin_set, index = twin_catalogue(grid_set)
+    anchor = float(getattr(args, "anchor", 0.0))
+    if not 0 <= anchor < grid_set.cell_mm / 2:
+        raise RealSimError(f"--anchor must be in [0, {grid_set.cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
     try:
         noise = load_noise(args.noise)
     except NoiseError as e:
@@ -790,7 +796,8 @@ def make_setup(args) -> Setup:
         raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
-                 args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile)
+                 args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile,
+                 anchor)
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--opening", choices=("on", "off"), default="off",
                    help="2x2 opening of the perceived levels (twin.perception.open_levels; docs/main-job.md: measured, off by default)")
+    p.add_argument("--anchor", type=float, default=0.0, metavar="MM",
+                   help="plan anchor: a cell whose perceived height is within MM of the level the cell's own placements "
+                        "should have built reads that level (twin.perception.Perception anchor_m; docs/main-job.md, 'Plan anchor'); 0 = off")
     p.add_argument("--frames", type=int, default=1, metavar="K",
                    help="depth frames per decision, fused by a per-sub-cell median (1 = one frame; docs/main-job.md, 'Noisy depth')")
     p.add_argument("--track-bin", choices=("on", "off"), default="off",
@@ -116,7 +119,7 @@ def run(args) -> dict:
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
-           "profile": setup.profile.name, "rrd": rrd,
+           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     if args.resume and not args.json:

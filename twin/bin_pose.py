@@ -245,10 +245,10 @@ class TrackingPerception:
             self.corrections += 1
         return fit
 
-    def __call__(self, depth: np.ndarray, prior=None):
+    def __call__(self, depth: np.ndarray, prior=None, expected=None):
         """Perceive one frame [H, W] or a stack [K, H, W] of the same scene; the rim is fitted on the first frame."""
         if self._n % self.every == 0:
             d = np.asarray(depth)
             self.update(d if d.ndim == 2 else d[0])
         self._n += 1
-        return self._perception(depth, prior=prior)
+        return self._perception(depth, prior=prior, expected=expected)

@@ -221,6 +221,9 @@ class Perception:
     sub_stat: "mean" (default) or "max" of the points in a sub-cell (see ``sub_heights``);
     min_seen: a frame in which fewer of the bin's sub-cells have a depth point raises ``CameraFailure`` (so does
         depth that is not in metres), instead of reading as an empty bin or returning the prior;
+    anchor_m: [m] with an ``expected`` map (the levels the cell's own plan has built), a cell whose height is
+        within this of its expected level reads that level; further off it reads by the rule. 0: off. A carton
+        top a few mm over its nominal height then does not read a level up where the plan put it;
     opening: remove isolated raised cells with a 2x2 grayscale opening of the levels (see ``open_levels``).
         Off by default: on 30 env2r episodes (seed 0) of the shipped H2RL agent it changed executed SU
         from 49.51 to 49.69 %, within noise, and let one decision through that the true grid rejects
@@ -228,10 +231,13 @@ class Perception:
     """
 
     def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 6,
-                 opening: bool = False, sub_stat: str = "mean", min_seen: float = MIN_SEEN):
+                 opening: bool = False, sub_stat: str = "mean", min_seen: float = MIN_SEEN, anchor_m: float = 0.0):
         if sub_stat not in SUB_STATS:
             raise CalibrationError(f"sub_stat {sub_stat!r}: choose one of {', '.join(SUB_STATS)}")
         self.sub_stat = sub_stat
+        if not 0 <= anchor_m < rule.cell_m / 2:
+            raise CalibrationError(f"anchor_m {anchor_m}: give 0 (off) up to under half a cell ({rule.cell_m / 2} m)")
+        self.anchor_m = float(anchor_m)
         self.cal = calibration
         self.opening = opening
         self.rule = rule
@@ -332,7 +338,8 @@ class Perception:
             warnings.simplefilter("ignore", RuntimeWarning)
             return np.nanmedian(subs, axis=0)
 
-    def __call__(self, depth: np.ndarray, prior: "PerceivedHeightmap | None" = None) -> PerceivedHeightmap:
+    def __call__(self, depth: np.ndarray, prior: "PerceivedHeightmap | None" = None,
+                 expected: np.ndarray | None = None) -> PerceivedHeightmap:
         """The heightmap seen in a depth image [H, W] in [m] (0 = hole), or in a stack [K, H, W] of frames of the
         same scene (``fused_sub_heights``).
 
@@ -341,6 +348,8 @@ class Perception:
         grows, and a cell hidden behind a taller stack now was seen before that stack grew, so the last height
         seen there beats any guess from the neighbours (``python -m eval.bench_cell_rule``: wrong cells under
         level 20, where boxes go, 0.32 -> 0.06 %). Without a prior, holes are filled from their neighbours (``fill_holes``).
+
+        expected: int levels [W, L] that the cell's own placements should have built (used with ``anchor_m``).
         """
         sub = self.fused_sub_heights(depth)
         W, L, _ = self.rule.bin_cells
@@ -359,6 +368,12 @@ class Perception:
             h = np.where(hole, prior.height_m, h)
         h = fill_holes(h)  # what no prior covers
         lv = self.rule.levels(h)
+        if expected is not None and self.anchor_m > 0:
+            expected = np.asarray(expected)
+            if expected.shape != lv.shape:
+                raise CalibrationError(f"expected heightmap is {expected.shape}, this perception makes {lv.shape}")
+            near = np.abs(h - expected * self.rule.cell_m) <= self.anchor_m
+            lv = np.where(near, expected, lv).astype(np.int64)
         if self.opening:
             lv = open_levels(lv)
         return PerceivedHeightmap(lv, h, hole, seen_fraction)

@@ -289,3 +289,28 @@ def test_fusing_frames_of_a_still_scene(scene):
     assert (po(frames).heightmap == truth).mean() > 0.97 and (po(frames).heightmap > truth).mean() < 0.015
     with pytest.raises(CalibrationError, match="stack"):
         p(frames[None])
+
+
+def test_plan_anchor_reads_a_bulged_top_at_its_planned_level():
+    """A 50 mm carton bulged to 53.5 mm reads a level up by the rule; with the plan's expected map and a 4 mm
+    anchor it reads its planned 5 levels. A box the plan does not know (expected 0) still reads as seen, and an
+    anchor of half a cell is refused."""
+    w, l, _ = SKU["R16-14-05"].size_mm
+    placed = [Placed((w, l, 53.5), 0, 0, 0, 0.0), Placed(SKU["R12-12-05"].size_mm, 16, 16, 0, 0.0)]
+    model = bin_scene(placed, BS.bin_size, RULE.cell_m)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with CameraRenderer(model) as cam:
+        depth = cam.depth(data)
+    cal = calibration_from_model(model, data)
+    expected = np.zeros((30, 30), np.int64)
+    expected[0:16, 0:14] = 5
+    plain = Perception(cal, RULE)(depth).heightmap
+    assert (plain[1:15, 1:13] == 6).all()  # the bulged top reads a level up
+    anchored = Perception(cal, RULE, anchor_m=0.004)(depth, expected=expected).heightmap
+    assert (anchored[0:16, 0:14] == 5).all()
+    np.testing.assert_array_equal(anchored[16:28, 16:28], plain[16:28, 16:28])
+    assert (anchored[17:27, 17:27] == 5).all()
+    np.testing.assert_array_equal(Perception(cal, RULE, anchor_m=0.004)(depth).heightmap, plain)  # no plan: the rule
+    with pytest.raises(CalibrationError, match="anchor_m"):
+        Perception(cal, RULE, anchor_m=0.005)
