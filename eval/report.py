@@ -166,6 +166,8 @@ def render(results: Path = RESULTS) -> str:
         extra = "".join(f", {k.replace('_', ' ')} {doc[k]}" for k, default in (("lookahead", 0), ("buffer", 0), ("frames", 1),
                                                                                 ("profile", "ideal"), ("noise", "default"))
                         if doc.get(k, default) != default)
+        extra += ", opening on" if doc.get("opening") else ""
+        extra += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}{extra}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
     bench = [_load(f) for f in sorted(results.glob("bench_perception_*.json"))]
