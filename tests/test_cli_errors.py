@@ -40,6 +40,9 @@ CASES = [
     ("agents.train", ["ppo", "--collector-cpus", "2"], "only for --backend ray"),
     ("agents.train", ["ppo", "--backend", "ray", "--collector-cpus", "-1"], "--collector-cpus"),
     ("eval.real_sim", ["--ray-address", "local", "--workers", "2"], "exclude each other"),
+    ("eval.real_sim", ["--anchor", "5"], "--anchor must be in"),
+    ("agents.train", ["ppo", "--lr-schedule", "cosine"], "--lr-schedule cosine"),
+    ("agents.train", ["ppo", "--lr-end", "1e-4"], "--lr-end is the end of a schedule"),
     # seeds
     ("eval.grid", ["--seed", "-1"], "seed"),
     ("eval.grid", ["--seed", str(2 ** 64)], "seed"),
