@@ -37,16 +37,19 @@ def _expected_grid():
     return hm
 
 
-@pytest.fixture(scope="module")
-def scene():
-    placed = [Placed(SKU[s].size_mm, x, y, r, z) for s, x, y, r, z in LAYOUT]
+def _render(placed):
+    """(model, data, clean depth, calibration) of a bin scene of Placed boxes."""
     model = bin_scene(placed, BS.bin_size, RULE.cell_m)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     with CameraRenderer(model) as cam:
         depth = cam.depth(data)
-    cal = calibration_from_model(model, data)
-    return model, data, depth, cal
+    return model, data, depth, calibration_from_model(model, data)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return _render([Placed(SKU[s].size_mm, x, y, r, z) for s, x, y, r, z in LAYOUT])
 
 
 def test_true_heightmap_is_the_grids_on_grid_placements(scene):
@@ -296,13 +299,7 @@ def test_plan_anchor_reads_a_bulged_top_at_its_planned_level():
     anchor it reads its planned 5 levels. A box the plan does not know (expected 0) still reads as seen, and an
     anchor of half a cell is refused."""
     w, l, _ = SKU["R16-14-05"].size_mm
-    placed = [Placed((w, l, 53.5), 0, 0, 0, 0.0), Placed(SKU["R12-12-05"].size_mm, 16, 16, 0, 0.0)]
-    model = bin_scene(placed, BS.bin_size, RULE.cell_m)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    with CameraRenderer(model) as cam:
-        depth = cam.depth(data)
-    cal = calibration_from_model(model, data)
+    _, _, depth, cal = _render([Placed((w, l, 53.5), 0, 0, 0, 0.0), Placed(SKU["R12-12-05"].size_mm, 16, 16, 0, 0.0)])
     expected = np.zeros((30, 30), np.int64)
     expected[0:16, 0:14] = 5
     plain = Perception(cal, RULE)(depth).heightmap
