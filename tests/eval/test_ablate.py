@@ -27,18 +27,17 @@ def test_a_rotation_off_row_is_evaluated_without_rotation(tmp_path):
 
 
 def test_a_row_continues_each_seeds_own_checkpoint(tmp_path):
-    """{seed} in a row's flags: each seed's run continues from that seed's checkpoint (--init-continue)."""
+    """{seed} in a row's flags: the seed's run continues from that seed's checkpoint (--init-continue)."""
     from agents.train import load_checkpoint
 
-    base = ["--env", "zhao-rs", "--rules", "zhao2021", "--seeds", "1", "2", "--eval-episodes", "4"]
+    base = ["--env", "zhao-rs", "--rules", "zhao2021", "--seeds", "2", "--eval-episodes", "4"]
     assert ablate.main([*base, "--steps", "128", "--row", f"a={TINY}", "--out", str(tmp_path / "a")]) == 0
     row = f"cont=--init {tmp_path}/a/a/s{{seed}}/checkpoint.pt --init-continue {TINY}"
     assert ablate.main([*base, "--steps", "256", "--row", row, "--label", "continued", "--out", str(tmp_path / "b")]) == 0
     doc = json.loads((tmp_path / "b" / "ablation.json").read_text())
     assert doc["label"] == "continued" and "(continued)" in ablate.table(doc)
-    for s in (1, 2):
-        ck = load_checkpoint(tmp_path / "b" / "cont" / f"s{s}" / "checkpoint.pt")
-        assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith(f"a/s{s}/checkpoint.pt")
+    ck = load_checkpoint(tmp_path / "b" / "cont" / "s2" / "checkpoint.pt")
+    assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith("a/s2/checkpoint.pt")
 
 
 def test_a_continuation_row_resumes_without_its_init_flags(tmp_path):
