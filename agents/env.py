@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 
 from agents.boxes import BoxSet, load_box_set
 from agents.engine import PackingBatch
-from agents.grid import GridRules, flat_to_rxy
+from agents.grid import ACTIONS, GridRules, flat_to_rxy, restrict_actions
 
 
 def grid_specs(box_set: BoxSet, batch_shape: tuple = (), device: torch.device | str = "cpu") -> dict:
@@ -49,8 +49,11 @@ class PackingEnv(EnvBase):
 
     def __init__(self, box_set: BoxSet | str = "env1", batch_size: int = 1, rules: GridRules = GridRules(),
                  normalize_reward: bool = False, max_steps: int | None = None, seed: int = 0,
-                 device: torch.device | str = "cpu"):
+                 device: torch.device | str = "cpu", actions: str = "all"):
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        if actions not in ACTIONS:
+            raise ValueError(f"actions {actions!r}: use one of {', '.join(ACTIONS)}")
+        self.actions = actions
         self.box_set = load_box_set(box_set) if isinstance(box_set, str) else box_set
         self.rules, self.normalize_reward, self.max_steps = rules, normalize_reward, max_steps
         self.W, self.L, self.H = self.box_set.bin_size
@@ -70,7 +73,7 @@ class PackingEnv(EnvBase):
         return {
             "heightmap": e.heightmap.clone(),
             "box": e.box.clone(),
-            "action_mask": e.mask.reshape(self.batch_size[0], -1).clone(),
+            "action_mask": restrict_actions(e.mask, e.heightmap, e.box, e._z, self.actions).reshape(self.batch_size[0], -1).clone(),
             "su": e.su.float().unsqueeze(-1),
         }
 

@@ -35,6 +35,9 @@ __all__ = [
     "feasibility_mask",
     "mask_from_stats",
     "footprint_region",
+    "ACTIONS",
+    "contact_placements",
+    "restrict_actions",
     "place",
     "flat_to_rxy",
     "rxy_to_flat",
@@ -288,6 +291,75 @@ def inside_bin(boxes: torch.Tensor, W: int, L: int) -> torch.Tensor:
     xs = torch.arange(W, device=boxes.device).view(1, 1, W, 1)
     ys = torch.arange(L, device=boxes.device).view(1, 1, 1, L)
     return (xs + fp[:, :, 0, None, None] <= W) & (ys + fp[:, :, 1, None, None] <= L)
+
+
+ACTIONS = ("all", "contact")
+
+
+def _window_max(h: torch.Tensor, s_max: int, dim: int) -> torch.Tensor:
+    """[s_max, B, W, L]: entry s-1 is the max of h over cells i .. i+s-1 along dim (1 or 2); -1 where the window
+    leaves the bin."""
+    n = h.shape[dim]
+    cur, out = h, [h]
+    for s in range(2, s_max + 1):
+        shifted = torch.full_like(h, -1)
+        if s - 1 < n:
+            shifted.narrow(dim, 0, n - s + 1).copy_(h.narrow(dim, s - 1, n - s + 1))
+        cur = torch.maximum(cur, shifted)
+        out.append(cur)
+    return torch.stack(out)
+
+
+def contact_placements(heightmaps: torch.Tensor, boxes: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """Placements whose box, resting at z, touches a wall or a taller neighbour along x and along y:
+    bool [B, 2, W, L].
+
+    Along x: the footprint's first column is the bin's wall (x = 0) or a cell of the column before it, over the
+    footprint's rows, is higher than z; or the same on the far side (x + w' = W, or the column after it). Along y
+    the same with rows. These are the corner placements that candidate-based packers act on (corner points,
+    empty-maximal-space corners); a box pushed into a corner, against a wall or against a box, never floats in
+    the middle of free space. heightmaps: int [B, W, L]; boxes: int [B, 3]; z: resting heights [B, 2, W, L]
+    (``FootprintStats.z``; entries outside the bin are ignored)."""
+    B, W, L = heightmaps.shape
+    dev = heightmaps.device
+    h = heightmaps.long()
+    fp = footprints(boxes).long()  # [B, 2, 2]
+    s_max = int(fp.max()) if B else 1
+    along_y = _window_max(h, min(s_max, L), 2).transpose(0, 1)  # [B, S, W, L]: max over y .. y+s-1 at column x
+    along_x = _window_max(h, min(s_max, W), 1).transpose(0, 1)  # max over x .. x+s-1 at row y
+    b = torch.arange(B, device=dev)
+    xs = torch.arange(W, device=dev).view(1, W, 1).expand(B, W, L)
+    ys = torch.arange(L, device=dev).view(1, 1, L).expand(B, W, L)
+    out = []
+    for r in range(2):
+        wp, lp = fp[:, r, 0], fp[:, r, 1]
+        zr = z[:, r].long()
+        col = along_y[b, (lp - 1).clamp(max=L - 1)]  # [B, W, L]: max over the footprint's rows, column x
+        row = along_x[b, (wp - 1).clamp(max=W - 1)]  # max over the footprint's columns, row y
+        x_far = xs + wp.view(B, 1, 1)  # the column after the footprint
+        y_far = ys + lp.view(B, 1, 1)
+        left = (xs == 0) | (col.gather(1, (xs - 1).clamp(min=0)) > zr)
+        right = (x_far >= W) | (col.gather(1, x_far.clamp(max=W - 1)) > zr)
+        back = (ys == 0) | (row.gather(2, (ys - 1).clamp(min=0)) > zr)
+        front = (y_far >= L) | (row.gather(2, y_far.clamp(max=L - 1)) > zr)
+        out.append((left | right) & (back | front))
+    return torch.stack(out, 1)
+
+
+def restrict_actions(mask: torch.Tensor, heightmaps: torch.Tensor, boxes: torch.Tensor, z: torch.Tensor,
+                     actions: str = "all") -> torch.Tensor:
+    """The placements a policy chooses from, bool [B, 2, W, L]: ``all`` the feasible ones (mask), ``contact`` the
+    feasible ones that ``contact_placements`` allows, or all the feasible ones where none of them does (so a
+    state with a feasible placement always keeps one)."""
+    if actions == "all":
+        return mask
+    if actions != "contact":
+        raise ValueError(f"actions {actions!r}: use one of {', '.join(ACTIONS)}")
+    c = mask & contact_placements(heightmaps, boxes, z)
+    none = ~c.flatten(1).any(1)
+    if bool(none.any()):
+        c[none] = mask[none]
+    return c
 
 
 def flat_to_rxy(action: torch.Tensor, W: int, L: int) -> torch.Tensor:

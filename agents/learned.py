@@ -79,6 +79,8 @@ class LearnedAgent:
         except (KeyError, RuntimeError) as e:
             raise CheckpointError(f"checkpoint weights do not match its net config ({type(e).__name__}); retrain or re-export it") from None
         self.meta = {k: ck.get(k) for k in ("step", "wall_s", "git_commit", "eval_su", "teacher", "args")}
+        # The action representation the agent was trained with (agents.grid.ACTIONS): the env mask is narrowed the same way.
+        self.actions = (ck.get("args") or {}).get("actions", "all")
 
     @torch.no_grad()
     def value(self, heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -105,6 +107,12 @@ class LearnedAgent:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")
             allowed = mask.to(self.device).reshape(mask.shape[0], -1)
+            if self.actions != "all":
+                from agents.grid import footprint_stats, restrict_actions
+
+                hm, bx = heightmaps.to(self.device), boxes.to(self.device)
+                allowed = restrict_actions(allowed.reshape(-1, 2, W, L), hm, bx, footprint_stats(hm, bx).z,
+                                           self.actions).flatten(1)
         a = logits.masked_fill(~allowed, float("-inf")).argmax(1)
         return flat_to_rxy(a, W, L)
 

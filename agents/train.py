@@ -91,6 +91,7 @@ class Args:
     width: int = 32  # conv channels of both nets
     hidden: int = 128  # critic MLP width
     arch: str = "unet"  # actor layout (agents.nets.ARCHS): unet | lite (faster, learns worse: docs/learning.md)
+    actions: str = "all"  # action representation (agents.grid.ACTIONS): all feasible placements | contact: those touching a wall or a taller neighbour along x and y
     features: str = "base"  # input planes of both nets (agents.nets.FEATURES): base | placement
     bf16: bool | None = None  # bf16 autocast for the conv trunks (heads stay fp32); default: where the hardware has bf16
     channels_last: bool = True
@@ -179,6 +180,12 @@ def parse_args(argv=None) -> Args:
 
     if args.features not in FEATURES:
         p.error(f"--features {args.features}: choose one of {', '.join(FEATURES)}")
+    from agents.grid import ACTIONS
+
+    if args.actions not in ACTIONS:
+        p.error(f"--actions {args.actions}: choose one of {', '.join(ACTIONS)}")
+    if args.algo == "teacher" and args.actions != "all":
+        p.error("--actions narrows a learner's choices; a teacher learns the heuristic's values: drop the flag")
     if args.arch not in ARCHS:
         p.error(f"--arch {args.arch}: choose one of {', '.join(ARCHS)}")
     if args.lr_schedule not in LR_SCHEDULES:
@@ -242,11 +249,13 @@ def grid_rules(args: Args):
     return GridRules(support=args.support, feasibility=args.feasibility, rotation=args.rotation == "on")
 
 
-def make_env(env: str, rules, num_envs: int, seed: int, device: str = "cpu"):
-    """The batched grid env with the normalised reward (an episode's return = its SU); rules: agents.grid.GridRules."""
+def make_env(env: str, rules, num_envs: int, seed: int, device: str = "cpu", actions: str = "all"):
+    """The batched grid env with the normalised reward (an episode's return = its SU); rules: agents.grid.GridRules;
+    actions: the placements the policy chooses from (agents.grid.ACTIONS)."""
     from agents.env import PackingEnv
 
-    return PackingEnv(env, batch_size=num_envs, rules=rules, normalize_reward=True, seed=seed, device=device)
+    return PackingEnv(env, batch_size=num_envs, rules=rules, normalize_reward=True, seed=seed, device=device,
+                      actions=actions)
 
 
 class HeuristicPolicy(nn.Module):
@@ -400,7 +409,7 @@ def evaluate(actor, args: Args, episodes: int, seed: int) -> float:
     """Greedy SU over `episodes` fixed-seed episodes (one per env of a batch), env action mask."""
     from tensordict.nn import InteractionType, set_interaction_type
 
-    env = make_env(args.env, grid_rules(args), episodes, seed, args.device)
+    env = make_env(args.env, grid_rules(args), episodes, seed, args.device, args.actions)
     td = env.reset()
     ret = torch.zeros(episodes)
     finished = torch.zeros(episodes, dtype=torch.bool)
@@ -553,7 +562,7 @@ def train(args: Args, env_factory=None) -> dict:
         raise CheckpointError(f"--max-wall-s {args.max_wall_s:g} is already spent: the run carries {state['wall_s']:.0f} s of "
                               f"training wall time from {came} (the budget counts the whole run); raise --max-wall-s")
 
-    probe_env = make_env(args.env, grid_rules(args), 1, args.seed, "cpu")
+    probe_env = make_env(args.env, grid_rules(args), 1, args.seed, "cpu", args.actions)
     action_spec = probe_env.action_spec
     probe_env.close()
     if args.algo == "teacher":
@@ -577,7 +586,7 @@ def train(args: Args, env_factory=None) -> dict:
 
     # A resumed run re-seeds its envs past the step it reached, so it does not replay episodes.
     env_seed = args.seed + 7919 * state["step"]
-    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device) if env_factory is None
+    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device, args.actions) if env_factory is None
               else partial(env_factory, env_seed))
     frames_per_batch = args.num_envs * args.rollout_len * args.num_collectors
     ckw = dict(frames_per_batch=frames_per_batch, total_frames=-1, device=args.device,
