@@ -143,15 +143,20 @@ def _footprint_sums(heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tens
 def heightmap_min(heightmaps, boxes, bin_height, support=0.9, mask=None):
     """Height-map minimisation (Wang & Hauser 2019): the placement that adds the least to the sum of the
     heightmap, i.e. minimal box volume plus the void it shadows; ties by deepest-bottom-left."""
-    stats, own = footprint_stats_mask(heightmaps, boxes, bin_height, support)
-    mask = own if mask is None else mask
+    score, own = heightmap_score(heightmaps, boxes, bin_height, support)
+    return _lexi_argmin(score, own if mask is None else mask)
+
+
+def heightmap_score(heightmaps, boxes, bin_height, support=0.9):
+    """Height-map minimisation's score of every placement, float64 [B, 2, W, L] (lower is better), and the rules'
+    mask: what the placement adds to the heightmap's sum (box volume plus the void it shadows), then its z."""
+    stats, mask = footprint_stats_mask(heightmaps, boxes, bin_height, support)
     fp = footprints(boxes)
     area = (fp[..., 0] * fp[..., 1])[:, :, None, None]
     d = boxes[:, 2][:, None, None, None]
     added = area * (stats.z.long() + d) - _footprint_sums(heightmaps, boxes)
     # primary: added volume; secondary: z (ranges below W*L*H*... scale keeps it exact in float64)
-    score = added.double() * (bin_height + 1) + stats.z.double()
-    return _lexi_argmin(score, mask)
+    return added.double() * (bin_height + 1) + stats.z.double(), mask
 
 
 RULES = ("heuristic", "noisy-heuristic", "dblf", "hm-min")  # the names rule_policy builds

@@ -106,15 +106,21 @@ class LearnedAgent:
         else:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")
-            allowed = mask.to(self.device).reshape(mask.shape[0], -1)
-            if self.actions != "all":
-                from agents.grid import footprint_stats, restrict_actions
-
-                hm, bx = heightmaps.to(self.device), boxes.to(self.device)
-                allowed = restrict_actions(allowed.reshape(-1, 2, W, L), hm, bx, footprint_stats(hm, bx).z,
-                                           self.actions).flatten(1)
+            allowed = self.allowed(heightmaps, boxes, mask)
         a = logits.masked_fill(~allowed, float("-inf")).argmax(1)
         return flat_to_rxy(a, W, L)
+
+    def allowed(self, heightmaps: torch.Tensor, boxes: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The actions the agent chooses from with the env's mask, bool [B, 2*W*L]: the mask, narrowed as the agent's
+        action representation says (``self.actions``, agents.grid.ACTIONS)."""
+        W, L, _ = self.bin_size
+        allowed = mask.to(self.device).reshape(mask.shape[0], -1)
+        if self.actions == "all":
+            return allowed
+        from agents.grid import footprint_stats, restrict_actions
+
+        hm, bx = heightmaps.to(self.device), boxes.to(self.device)
+        return restrict_actions(allowed.reshape(-1, 2, W, L), hm, bx, footprint_stats(hm, bx).z, self.actions).flatten(1)
 
     def predicted_allowed(self, boxes: torch.Tensor, feas: torch.Tensor, rotation: bool = True) -> torch.Tensor:
         """The actions the feasibility head allows, bool [B, 2*W*L]: P(feasible) > feas_threshold among the placements

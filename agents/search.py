@@ -58,15 +58,18 @@ def trajectories(policy, box_set: BoxSet, episodes: int, seed: int, rules: GridR
     return out
 
 
-def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules) -> torch.Tensor:
-    """Volume the best of the greedy rollouts adds to each map h [n, W, L] placing boxes seq [K, 3] in order
-    (each rollout stops at its first box that fits nowhere)."""
-    best = torch.zeros(h.shape[0], dtype=torch.long)
+def rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules) -> torch.Tensor:
+    """Volume the best of the greedy rollouts (DBLF, height-map minimisation) adds to each map h [n, W, L] placing
+    boxes seq in order: [K, 3] for every map, or [n, K, 3] one sequence per map. Each rollout stops at its first
+    box that fits nowhere."""
+    n = h.shape[0]
+    per_map = seq.dim() == 3
+    best = torch.zeros(n, dtype=torch.long)
     for choose in ROLLOUTS.values():
-        cur, idx = h, torch.arange(h.shape[0])  # the maps still packing, and which input each one is
-        vol = torch.zeros(h.shape[0], dtype=torch.long)
-        for box in seq:
-            bx = box.expand(cur.shape[0], 3).contiguous()
+        cur, idx = h, torch.arange(n)  # the maps still packing, and which input each one is
+        vol = torch.zeros(n, dtype=torch.long)
+        for k in range(seq.shape[-2]):
+            bx = seq[idx, k] if per_map else seq[k].expand(cur.shape[0], 3).contiguous()
             _, mask = footprint_stats_mask(cur, bx, H, rules)
             fits = mask.flatten(1).any(1)
             if not bool(fits.all()):
@@ -75,7 +78,7 @@ def _rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules
                 break
             act, _ = choose(cur, bx, H, rules, mask=mask)
             cur = place(cur, bx, act)[0]
-            vol[idx] += int(box.prod())
+            vol[idx] += bx.prod(1)
         best = torch.maximum(best, vol)
     return best
 
@@ -116,7 +119,7 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
             break
         child, _ = _unique_rows(torch.cat(children))
         # every child has placed boxes 0..k; complete it on the known rest of the sequence
-        value = vols[k + 1] + _rollout_volume(child, seq[k + 1:], H, rules)
+        value = vols[k + 1] + rollout_volume(child, seq[k + 1:], H, rules)
         top_v = int(value.max())
         if top_v > vols[best_k]:
             best_k = next(j for j in range(len(vols)) if vols[j] == top_v)
