@@ -669,6 +669,10 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+# The plan anchor's default reach, as a share of the catalogue's cell: just under half a cell, so a perceived height
+# is never drawn to a neighbouring level (docs/main-job.md, "Plan anchor": 4.9 mm for env2r's 10 mm cells).
+ANCHOR_SHARE = 0.49
+
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
                "track_bin", "frames", "profile", "anchor_mm")
 RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0}  # keys that files written before them lack
@@ -774,7 +778,8 @@ def make_setup(args) -> Setup:
     except BoxSetError as e:
         raise RealSimError(f"--boxes: {e}") from None
     twin_set, index = twin_catalogue(grid_set)
-    anchor = float(getattr(args, "anchor", 0.0))
+    anchor = getattr(args, "anchor", 0.0)
+    anchor = ANCHOR_SHARE * grid_set.cell_mm if anchor is None else float(anchor)
     if not 0 <= anchor < grid_set.cell_mm / 2:
         raise RealSimError(f"--anchor must be in [0, {grid_set.cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
     try:

@@ -37,7 +37,7 @@ from agents.atomic import atomic_json
 from agents.ray_backend import RayBackendError
 from agents.cli import Parser, device, on_off, output_dir, output_path, progress, seed
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
-from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
+from eval.episodes import (ANCHOR_SHARE, COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            blueprint, build_policy, episode_from_dict, episode_job, episode_sequence, format_table,
                            get_ruleset, git_commit, grid_episode, grid_reference, load_partial, make_setup,
@@ -67,17 +67,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learned policies: re-rank the actor's top K feasible placements by the critic's expected "
                         "after-state value over the next box (agents.lookahead); 0 = off")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
-    p.add_argument("--opening", choices=("on", "off"), default="off",
-                   help="2x2 opening of the perceived levels (twin.perception.open_levels; docs/main-job.md: measured, off by default)")
-    p.add_argument("--anchor", type=float, default=0.0, metavar="MM",
+    p.add_argument("--opening", choices=("on", "off"), default="on",
+                   help="2x2 opening of the perceived levels (twin.perception.open_levels; docs/main-job.md, 'Plan anchor') "
+                        "(default: %(default)s)")
+    p.add_argument("--anchor", type=float, default=None, metavar="MM",
                    help="plan anchor: a cell whose perceived height is within MM of the level the cell's own placements "
-                        "should have built reads that level (twin.perception.Perception anchor_m; docs/main-job.md, 'Plan anchor'); 0 = off")
+                        "should have built reads that level (twin.perception.Perception anchor_m; docs/main-job.md, 'Plan anchor'); "
+                        f"0 = off (default: {ANCHOR_SHARE:g} of the catalogue's cell, 4.9 mm for env2r)")
     p.add_argument("--frames", type=int, default=1, metavar="K",
                    help="depth frames per decision, fused by a per-sub-cell median (1 = one frame; docs/main-job.md, 'Noisy depth')")
     p.add_argument("--track-bin", choices=("on", "off"), default="off",
                    help="re-fit T_bin_cam from the bin's rim in every frame and re-aim perception when it has drifted "
                         "(twin.bin_pose; docs/main-job.md, 'Rim tracking')")
-    p.add_argument("--profile", default="ideal",
+    p.add_argument("--profile", default="real",
                    help="how imperfect the cell is: ideal, real or a profile JSON file (twin.profile, "
                         "assets/cell/profiles.json; docs/main-job.md, 'Cell profiles') (default: %(default)s)")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
