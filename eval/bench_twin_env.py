@@ -25,7 +25,9 @@ def main_job(episodes: int, seed: int, max_boxes: int) -> list:
     from eval import real_sim
 
     args = real_sim.build_parser().parse_args(["--policy", "heuristic", "--seed", str(seed), "--max-boxes", str(max_boxes),
-                                               "--episodes", str(episodes), "--workers", "1", "--rrd", "none", "--quiet"])
+                                               "--episodes", str(episodes), "--workers", "1", "--rrd", "none", "--quiet",
+                                               # the placement env's cell and perception (twin.envs defaults)
+                                               "--profile", "ideal", "--anchor", "0", "--opening", "off"])
     setup = real_sim.make_setup(args)
     out = []
     for e in range(episodes):
