@@ -21,6 +21,10 @@ def play(env, act):
     return out, first
 
 
+# the placement env's default cell and perception, as main-job flags
+ENV_CELL = ("--profile", "ideal", "--anchor", "0", "--opening", "off")
+
+
 def test_the_env_plays_what_the_main_job_plays(tmp_path):
     """Same seed, same episode, same policy: the env's decisions, outcomes, rewards and end are the main job's."""
     from agents.policy import get_ruleset, make_policy
@@ -28,7 +32,7 @@ def test_the_env_plays_what_the_main_job_plays(tmp_path):
 
     js = tmp_path / "run.json"
     assert real_sim.main(["--policy", "heuristic", "--episodes", "1", "--max-boxes", "3", "--seed", "3", "--rrd", "none",
-                          "--json", str(js), "--workers", "1", "--quiet"]) == 0
+                          "--json", str(js), "--workers", "1", "--quiet", *ENV_CELL]) == 0
     ep = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
 
     env = make_placement_env("env2r", seed=3, max_boxes=3)
@@ -201,7 +205,7 @@ def test_the_loop_runs_on_a_replayed_cell(tmp_path):
 
     js, rrd = tmp_path / "run.json", tmp_path / "run.rrd"
     assert real_sim.main(["--policy", "heuristic", "--episodes", "1", "--max-boxes", "3", "--seed", "6", "--noise", "none",
-                          "--rrd", str(rrd), "--json", str(js), "--workers", "1", "--quiet"]) == 0
+                          "--rrd", str(rrd), "--json", str(js), "--workers", "1", "--quiet", *ENV_CELL]) == 0
     ep = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
     from agents.boxes import load_box_set
 
