@@ -225,9 +225,8 @@ class Perception:
         within this of its expected level reads that level; further off it reads by the rule. 0: off. A carton
         top a few mm over its nominal height then does not read a level up where the plan put it;
     opening: remove isolated raised cells with a 2x2 grayscale opening of the levels (see ``open_levels``).
-        Off by default: on 30 env2r episodes (seed 0) of the shipped H2RL agent it changed executed SU
-        from 49.51 to 49.69 %, within noise, and let one decision through that the true grid rejects
-        (docs/main-job.md, "Perception opening").
+        Off by default here; the main job turns it on (eval.real_sim --opening): in the ideal cell it is within
+        noise, in the real cell it removes the line a displaced carton's edge leaves (docs/main-job.md).
     """
 
     def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 6,
