@@ -45,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead-score", default="critic", choices=SCORES,
                    help="what ranks the lookahead's candidates: the critic's expected value, or (control) the share of "
                         "next boxes that fit")
+    p.add_argument("--plan", type=int, default=0, metavar="N",
+                   help="learned policies: plan each decision with N sampled futures, completed by the agent's own greedy "
+                        "decisions (agents.planner); 0 = off")
+    p.add_argument("--plan-candidates", type=int, default=8, metavar="M", help="--plan: the agent's M preferred placements are compared")
+    p.add_argument("--plan-horizon", type=int, default=20, metavar="K", help="--plan: boxes per sampled future")
     p.add_argument("--mask", default="env", choices=("env", "predicted"),
                    help="learned policies: block actions by the env's exact mask or by the feasibility head's prediction")
     p.add_argument("--feas-threshold", type=float, default=0.5,
@@ -60,6 +65,9 @@ def run(args) -> dict:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
+    if args.plan < 0 or args.plan_candidates < 1 or args.plan_horizon < 1:
+        raise ValueError(f"--plan N needs N >= 0 (0 = off), --plan-candidates and --plan-horizon >= 1; got {args.plan}, "
+                         f"{args.plan_candidates}, {args.plan_horizon}")
     if not 0.0 < args.feas_threshold < 1.0:
         raise ValueError(f"--feas-threshold must be in (0, 1), got {args.feas_threshold}")
     rs = get_ruleset(args.rules, rotation=args.rotation)
@@ -84,6 +92,16 @@ def run(args) -> dict:
             raise ValueError(f"--lookahead K (K >= 1) applies to learned policies ({', '.join(LEARNED_POLICIES)}), "
                              f"got K={args.lookahead} for {args.policy!r}")
         policy = CriticLookahead(policy, box_set, args.lookahead, rules, score=args.lookahead_score)
+    if args.plan:
+        from agents.planner import PlannerConfig, RolloutPlanner
+        from agents.policy import LEARNED_POLICIES
+
+        if args.policy not in LEARNED_POLICIES or args.lookahead or args.mask != "env":
+            raise ValueError(f"--plan N applies to learned policies ({', '.join(LEARNED_POLICIES)}) with the env mask and "
+                             f"without --lookahead; got {args.policy!r}")
+        cfg = PlannerConfig(candidates=args.plan_candidates, samples=args.plan, horizon=args.plan_horizon, seed=args.seed)
+        planner = RolloutPlanner(box_set, rules, cfg, agent=policy)
+        policy = lambda b: planner(b.heightmap, b.box, b.mask)  # noqa: E731
     from tqdm import tqdm
 
     with tqdm(total=args.episodes, desc=f"{box_set.name} {args.policy}", unit="ep", file=sys.stderr,
@@ -100,6 +118,7 @@ def run(args) -> dict:
         "env": box_set.name,
         "policy": args.policy,
         "lookahead": args.lookahead,
+        "plan": {"samples": args.plan, "candidates": args.plan_candidates, "horizon": args.plan_horizon} if args.plan else None,
         "mask": args.mask,
         "feas_threshold": args.feas_threshold if args.mask == "predicted" else None,
         "lookahead_score": args.lookahead_score if args.lookahead else None,
@@ -130,6 +149,8 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         look = f" + lookahead {out['lookahead']} ({out['lookahead_score']})" if out["lookahead"] else ""
+        look += (f" + plan ({out['plan']['samples']} futures x {out['plan']['candidates']} candidates, "
+                 f"horizon {out['plan']['horizon']})") if out["plan"] else ""
         look += f", predicted mask (threshold {out['feas_threshold']})" if out["mask"] == "predicted" else ""
         print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, rotation {out['rotation']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "

@@ -30,6 +30,8 @@ def test_text_output_and_same_seed_same_numbers(capsys):
         (["--rules", "loose"], "unknown rule set 'loose'"),
         (["--scan", "zigzag"], "--scan must be one of"),
         (["--policy", "heuristic", "--checkpoint", "x.pt"], "--checkpoint applies to learned policies"),
+        (["--policy", "dblf", "--plan", "4"], "--plan N applies to learned policies"),
+        (["--policy", "ppo", "--plan", "-1"], "--plan N needs N >= 0"),
     ],
 )
 def test_bad_input_one_line_error(capsys, args, words):
@@ -58,3 +60,16 @@ def test_cap_trace_replays_each_online_packers_su(tmp_path, capsys):
     assert [(r["policy"], r["episode"]) for r in recs] == [(n, e) for n in ("dblf", "hm-min") for e in range(3)]
     for n in ("dblf", "hm-min"):
         assert [r["su"] for r in recs if r["policy"] == n] == doc["online"][n]["per_episode"]
+
+
+def test_plan_with_a_learned_agent(capsys):
+    """--plan: the agent's decisions planned over sampled futures; reproducible, and reported with its settings."""
+    ck = "agents/checkpoints/seeds/zhao-rs-off-1600k_ppo_s2/checkpoint.pt"
+    base = ["--env", "zhao-rs", "--rules", "zhao2021", "--rotation", "off", "--policy", "ppo", "--checkpoint", ck,
+            "--episodes", "4", "--seed", "7", "--json"]
+    outs = []
+    for _ in range(2):
+        assert grid.main(base + ["--plan", "4", "--plan-candidates", "3", "--plan-horizon", "6"]) == 0
+        outs.append(json.loads(capsys.readouterr().out))
+    assert outs[0]["plan"] == {"samples": 4, "candidates": 3, "horizon": 6}
+    assert outs[0]["su_mean"] == outs[1]["su_mean"] > 0.3  # same seed, same futures, same packing
