@@ -59,6 +59,7 @@ class PlacementOptions:
     calibration: str | None = None         # boxtwin.calibration/1 file; None: assets/calibration/default.json
     max_boxes: int = 30                    # boxes per episode at most (the twin's slot pool)
     opening: bool = False                  # twin.perception 2x2 opening of the perceived levels
+    anchor_mm: float = 0.0                 # plan anchor (twin.perception.Perception anchor_m) in mm; 0 = off
     track_bin: bool = False                # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the rim every frame
     profile: str = "ideal"                 # twin.profile: ideal, real or a profile JSON file
     normalize_reward: bool = False
@@ -132,6 +133,9 @@ class PlacementEnv(dm_env.Environment):
             self.profile = load_profile(o.profile)
         except ProfileError as e:
             raise TwinEnvError(f"profile: {e}") from None
+        if not 0 <= o.anchor_mm < self.grid_set.cell_mm / 2:
+            raise TwinEnvError(f"anchor_mm must be in [0, {self.grid_set.cell_mm / 2:g}) (under half a cell; 0 = off), "
+                               f"got {o.anchor_mm:g}")
         W, L, H = self.grid_set.bin_size
         why = bin_mismatch(self.calibration, self.grid_set)
         if why:
@@ -198,9 +202,12 @@ class PlacementEnv(dm_env.Environment):
         if self.options.track_bin:
             from twin.bin_pose import TrackingPerception
 
-            self._perception = TrackingPerception(self.calibration, rule, opening=self.options.opening)
+            self._perception = TrackingPerception(self.calibration, rule, opening=self.options.opening,
+                                                  anchor_m=self.options.anchor_mm / 1000)
         else:
-            self._perception = Perception(self.calibration, rule, opening=self.options.opening)
+            self._perception = Perception(self.calibration, rule, opening=self.options.opening,
+                                          anchor_m=self.options.anchor_mm / 1000)
+        self._expected = np.zeros((self.W, self.L), np.int64)  # levels the executed placements should have built
         self._prior = None
         self._k = 0
         self._placed_volume = 0
@@ -233,6 +240,7 @@ class PlacementEnv(dm_env.Environment):
         wp, lp = (cells[1], cells[0]) if r else (cells[0], cells[1])
         support = int(self._hm[x:x + wp, y:y + lp].max())
         placed = self.cell.execute((r, x, y), support)
+        self._expected[x:x + wp, y:y + lp] = support + cells[2]
         res = self.info.result = placed.result
         reward = 0.0
         if placed.resting_inside:
@@ -269,7 +277,8 @@ class PlacementEnv(dm_env.Environment):
             return fail.outcome.value, fail.detail
         try:
             self._depth = self.cell.observe().depth
-            self._prior = self._perception(self._depth, prior=self._prior)
+            expected = self._expected if self.options.anchor_mm > 0 else None
+            self._prior = self._perception(self._depth, prior=self._prior, expected=expected)
         except CameraFailure as e:
             return "camera_failed", str(e)
         self._hm = np.clip(self._prior.heightmap, 0, self.H).astype(np.int64)

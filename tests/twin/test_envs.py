@@ -26,16 +26,19 @@ ENV_CELL = ("--profile", "ideal", "--anchor", "0", "--opening", "off")
 
 
 def test_the_env_plays_what_the_main_job_plays(tmp_path):
-    """Same seed, same episode, same policy: the env's decisions, outcomes, rewards and end are the main job's."""
+    """Same seed, same episode, same policy, the main job's default cell and perception (real profile, plan anchor,
+    opening): the env's decisions, outcomes, rewards and end are the main job's."""
     from agents.policy import get_ruleset, make_policy
     from eval import real_sim
 
     js = tmp_path / "run.json"
     assert real_sim.main(["--policy", "heuristic", "--episodes", "1", "--max-boxes", "3", "--seed", "3", "--rrd", "none",
-                          "--json", str(js), "--workers", "1", "--quiet", *ENV_CELL]) == 0
-    ep = json.loads(js.read_text())["episodes_detail"]["heuristic"][0]
+                          "--json", str(js), "--workers", "1", "--quiet"]) == 0
+    doc = json.loads(js.read_text())
+    assert (doc["profile"], doc["anchor_mm"], doc["opening"]) == ("real", 4.9, True)  # the main job's defaults
+    ep = doc["episodes_detail"]["heuristic"][0]
 
-    env = make_placement_env("env2r", seed=3, max_boxes=3)
+    env = make_placement_env("env2r", seed=3, max_boxes=3, profile="real", anchor_mm=4.9, opening=True)
     pol = GridPolicy(make_policy("heuristic", env.grid_set, seed=3 * 100_003 + 0,
                                  reading=get_ruleset("literal").reading), env)
     W, L = env.W, env.L
@@ -75,6 +78,7 @@ def test_a_bad_action_ends_the_episode_with_a_named_outcome(action):
     ({"rules": "nosuch"}, "unknown rule set"),
     ({"max_boxes": 0}, "max_boxes must be >= 1"),
     ({"noise": "nosuch"}, "nosuch"),
+    ({"anchor_mm": 5.0}, "anchor_mm must be in [0, 5)"),
 ])
 def test_bad_options_are_one_line_errors(kwargs, needle):
     with pytest.raises(TwinEnvError) as e:
