@@ -58,6 +58,11 @@ def main(argv=None) -> int:
            "cpus": default_workers(), "args": extra, "wall_s": {"1": one["wall_s"], str(a.workers): many["wall_s"]},
            "speedup": round(one["wall_s"] / many["wall_s"], 2), "same_numbers": same,
            "exec_su": {n: s.get("exec_su") for n, s in one["doc"]["policies"].items()},
+           # the whole run's wall time over the boxes it placed (every policy, every episode): the main job's s/box
+           "placements": sum(s.get("placements", 0) for s in one["doc"]["policies"].values()),
+           "wall_per_box_s": {str(w): round(r["wall_s"] / max(1, sum(s.get("placements", 0) for s in r["doc"]["policies"].values())), 2)
+                              for w, r in runs.items()},
+           "profile": one["doc"].get("profile"), "anchor_mm": one["doc"].get("anchor_mm"), "opening": one["doc"].get("opening"),
            "load_before": round(load, 2)}
     if a.out:
         from agents.atomic import atomic_json
