@@ -113,7 +113,7 @@ def dblf(heightmaps, boxes, bin_height, support=0.9, mask=None):
     return _lexi_argmin(stats.z.long(), mask)
 
 
-def _footprint_sums(heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+def footprint_sums(heightmaps: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     """Sum of heights under every footprint: [B, 2, W, L] (0 where the footprint leaves the bin)."""
     B, W, L = heightmaps.shape
     sat = torch.zeros(B, W + 1, L + 1, dtype=torch.long, device=heightmaps.device)
@@ -154,7 +154,7 @@ def heightmap_score(heightmaps, boxes, bin_height, support=0.9):
     fp = footprints(boxes)
     area = (fp[..., 0] * fp[..., 1])[:, :, None, None]
     d = boxes[:, 2][:, None, None, None]
-    added = area * (stats.z.long() + d) - _footprint_sums(heightmaps, boxes)
+    added = area * (stats.z.long() + d) - footprint_sums(heightmaps, boxes)
     # primary: added volume; secondary: z (ranges below W*L*H*... scale keeps it exact in float64)
     return added.double() * (bin_height + 1) + stats.z.double(), mask
 

@@ -26,7 +26,7 @@ import torch
 from agents.boxes import BoxSet, load_box_set
 from agents.engine import PackingBatch
 from agents.grid import GridRules, footprint_stats_mask, footprints, place
-from agents.heuristics import _footprint_sums, dblf, heightmap_min
+from agents.heuristics import footprint_sums, dblf, heightmap_min
 from agents.stream import BoxStream
 
 ROLLOUTS = {"dblf": dblf, "hm-min": heightmap_min}
@@ -108,7 +108,7 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
         children = []
         if mask.any():
             area = footprints(boxes).prod(-1)[:, :, None, None]
-            added = area * (stats.z.long() + box[2]) - _footprint_sums(h, boxes)
+            added = area * (stats.z.long() + box[2]) - footprint_sums(h, boxes)
             score = (h.flatten(1).sum(1)[:, None, None, None] + added).masked_fill(~mask, torch.iinfo(torch.long).max)
             top = score.flatten().topk(min(int(mask.sum()), max_children), largest=False).indices
             s, a = top // (2 * W * L), top % (2 * W * L)
