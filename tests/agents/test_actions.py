@@ -5,23 +5,21 @@ import pytest
 import torch
 
 from agents.grid import GridRules, contact_placements, footprint_stats, footprint_stats_mask, restrict_actions
+from tests.brute import brute
 
 
 def brute_contact(h, box):
     """Transcription: the box at (r, x, y), resting at z, touches a wall or a cell higher than z along x and along y."""
     W, L = h.shape
-    out = np.zeros((2, W, L), bool)
-    for r in range(2):
-        w, l = (box[0], box[1]) if r == 0 else (box[1], box[0])
-        for x in range(W - w + 1):
-            for y in range(L - l + 1):
-                z = h[x:x + w, y:y + l].max()
-                left = x == 0 or h[x - 1, y:y + l].max() > z
-                right = x + w == W or h[x + w, y:y + l].max() > z
-                back = y == 0 or h[x:x + w, y - 1].max() > z
-                front = y + l == L or h[x:x + w, y + l].max() > z
-                out[r, x, y] = (left or right) and (back or front)
-    return out
+
+    def touches(r, x, y, w, l, z):
+        left = x == 0 or h[x - 1, y:y + l].max() > z
+        right = x + w == W or h[x + w, y:y + l].max() > z
+        back = y == 0 or h[x:x + w, y - 1].max() > z
+        front = y + l == L or h[x:x + w, y + l].max() > z
+        return (left or right) and (back or front)
+
+    return brute(h, box, touches)
 
 
 def test_contact_hand_built():

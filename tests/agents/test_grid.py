@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from agents.grid import feasibility_mask, flat_to_rxy, place, rxy_to_flat
+from tests.brute import brute
 
 
 # every test here runs on both grid paths (tests/agents/conftest.py)
@@ -11,16 +12,11 @@ pytestmark = pytest.mark.usefixtures("both_grid_paths")
 
 
 def brute_mask(h, box, H, support=0.9):
-    W, L = h.shape
-    out = np.zeros((2, W, L), bool)
-    for r in range(2):
-        w, l = (box[0], box[1]) if r == 0 else (box[1], box[0])
-        for x in range(W - w + 1):
-            for y in range(L - l + 1):
-                win = h[x : x + w, y : y + l]
-                z = win.max()
-                out[r, x, y] = z + box[2] <= H and (win == z).sum() >= np.ceil(support * w * l - 1e-9)
-    return out
+    def ok(r, x, y, w, l, z):
+        win = h[x:x + w, y:y + l]
+        return z + box[2] <= H and (win == z).sum() >= np.ceil(support * w * l - 1e-9)
+
+    return brute(h, box, ok)
 
 
 def one(h, box, H, support=0.9):
