@@ -1,10 +1,11 @@
 """An online Monte-Carlo rollout planner: what a packer that plans, but cannot see the sequence, reaches.
 
 Every decision is taken as online packers take it, from the heightmap and the arriving box only. For each of the
-``candidates`` best feasible placements by the height-map score (agents.heuristics.heightmap_min), the planner
+``candidates`` best feasible placements by the height-map score (agents.heuristics.heightmap_score; with an agent,
+by its logits), the planner
 draws ``samples`` futures of ``horizon`` boxes from the box set's own distribution (not the episode's sequence),
 completes the packing on each with the greedy rollouts of the offline search (DBLF and height-map minimisation,
-the better of the two, ``agents.search.rollout_volume``), and takes the placement with the most volume placed on
+the better of the two, ``agents.search.rollout_volume``; with an agent, its own greedy decisions), and takes the placement with the most volume placed on
 average. The same futures are used for every candidate of a state (common random numbers). This is the rollout
 algorithm of approximate dynamic programming with the greedy rules as base policies; it is not a bound, but it
 is an online packer, so it says what online packing can reach under the rules where the offline search (which
@@ -20,8 +21,8 @@ from dataclasses import dataclass
 import torch
 
 from agents.boxes import BoxSet
-from agents.grid import GridRules, footprint_stats_mask, place
-from agents.heuristics import heightmap_min, heightmap_score
+from agents.grid import GridRules, place
+from agents.heuristics import heightmap_score
 from agents.search import rollout_volume
 
 __all__ = ["PlannerConfig", "RolloutPlanner", "rollout"]
@@ -54,7 +55,8 @@ class RolloutPlanner:
         self.gen = torch.Generator().manual_seed(int(config.seed))
 
     def _candidates(self, h, box, mask):
-        """[B, M] flat placements (r*W*L + x*L + y), best height-map score first, and whether each is feasible."""
+        """[B, M] flat placements (r*W*L + x*L + y), the agent's highest logits (without an agent: the best height-map
+        scores) first, and whether each is feasible."""
         M = min(self.cfg.candidates, 2 * self.W * self.L)
         if self.agent is not None:  # the agent's own preference: its masked logits, highest first
             allowed = self.agent.allowed(h, box, mask.flatten(1))
@@ -64,11 +66,15 @@ class RolloutPlanner:
         top = score.topk(M, largest=False)
         return top.indices, torch.isfinite(top.values)
 
+    def _agent_choice(self, heightmaps, boxes, H, rules, mask):
+        """The agent's greedy decision as a rollout policy (``agents.search.rollout_volume``'s chooser signature)."""
+        return self.agent.act(heightmaps, boxes, mask, rotation=rules.rotation), None
+
     @torch.no_grad()
     def __call__(self, heightmap: torch.Tensor, box: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         h, box, mask = heightmap.long().cpu(), box.long().cpu(), mask.bool().cpu()
         B, W, L = h.shape
-        out = heightmap_min(h, box, self.H, self.rules, mask=mask)[0]  # the fallback where nothing fits
+        out = torch.zeros(B, 3, dtype=torch.long)  # (0, 0, 0) where nothing fits, as the rules answer there
         live = mask.flatten(1).any(1).nonzero(as_tuple=True)[0]
         if live.numel() == 0:
             return out
@@ -82,32 +88,12 @@ class RolloutPlanner:
         futures = self.box_set.sample(n * N * K, self.gen)[0].reshape(n, N, K, 3)
         maps = child.reshape(n, M, 1, W, L).expand(n, M, N, W, L).reshape(-1, W, L)
         seqs = futures[:, None].expand(n, M, N, K, 3).reshape(-1, K, 3)
-        if self.agent is None:
-            added = rollout_volume(maps, seqs, self.H, self.rules)
-        else:
-            added = self._agent_rollouts(maps, seqs)
+        added = rollout_volume(maps, seqs, self.H, self.rules, None if self.agent is None else [self._agent_choice])
         value = added.reshape(n, M, N).double().mean(2)
         value = value.masked_fill(~ok, -1.0)
-        best = value.argmax(1)  # ties: the first, i.e. the better height-map score
+        best = value.argmax(1)  # ties: the first, i.e. the candidate ranked higher
         out[live] = act[torch.arange(n), best]
         return out
-
-
-    def _agent_rollouts(self, h: torch.Tensor, seqs: torch.Tensor) -> torch.Tensor:
-        """Volume the agent's greedy decisions add to each map h [n, W, L] placing seqs [n, K, 3] in order."""
-        vol = torch.zeros(h.shape[0], dtype=torch.long)
-        cur, idx = h, torch.arange(h.shape[0])
-        for k in range(seqs.shape[1]):
-            bx = seqs[idx, k]
-            _, mask = footprint_stats_mask(cur, bx, self.H, self.rules)
-            fits = mask.flatten(1).any(1)
-            if not bool(fits.all()):
-                cur, bx, mask, idx = cur[fits], bx[fits], mask[fits], idx[fits]
-            if idx.numel() == 0:
-                break
-            cur = place(cur, bx, self.agent.act(cur, bx, mask, rotation=self.rules.rotation))[0]
-            vol[idx] += bx.prod(1)
-        return vol
 
 
 def rollout(box_set: BoxSet, rules: GridRules = GridRules(), device: str = "cpu") -> RolloutPlanner:

@@ -58,14 +58,16 @@ def trajectories(policy, box_set: BoxSet, episodes: int, seed: int, rules: GridR
     return out
 
 
-def rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules) -> torch.Tensor:
-    """Volume the best of the greedy rollouts (DBLF, height-map minimisation) adds to each map h [n, W, L] placing
-    boxes seq in order: [K, 3] for every map, or [n, K, 3] one sequence per map. Each rollout stops at its first
-    box that fits nowhere."""
+def rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules, choosers=None) -> torch.Tensor:
+    """Volume the best of the greedy rollouts adds to each map h [n, W, L] placing boxes seq in order: [K, 3] for
+    every map, or [n, K, 3] one sequence per map. Each rollout stops at its first box that fits nowhere.
+
+    choosers: the rollout policies, each ``choose(heightmaps, boxes, H, rules, mask=mask) -> (actions [m, 3], ...)``
+    (default: DBLF and height-map minimisation)."""
     n = h.shape[0]
     per_map = seq.dim() == 3
     best = torch.zeros(n, dtype=torch.long)
-    for choose in ROLLOUTS.values():
+    for choose in (ROLLOUTS.values() if choosers is None else choosers):
         cur, idx = h, torch.arange(n)  # the maps still packing, and which input each one is
         vol = torch.zeros(n, dtype=torch.long)
         for k in range(seq.shape[-2]):
