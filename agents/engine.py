@@ -90,6 +90,12 @@ class PackingBatch:
         return self.W * self.L * self.H
 
     @property
+    def resting_z(self) -> torch.Tensor:
+        """Resting height of the current box at every placement, int8 [B, 2, W, L] in cells (from the mask pass;
+        entries outside the bin are undefined)."""
+        return self._z
+
+    @property
     def su(self) -> torch.Tensor:
         """Space utilisation per slot: placed volume / bin volume."""
         return self.placed_volume.double() / self.bin_volume

@@ -73,7 +73,7 @@ class PackingEnv(EnvBase):
         return {
             "heightmap": e.heightmap.clone(),
             "box": e.box.clone(),
-            "action_mask": restrict_actions(e.mask, e.heightmap, e.box, e._z, self.actions).reshape(self.batch_size[0], -1).clone(),
+            "action_mask": restrict_actions(e.mask, e.heightmap, e.box, e.resting_z, self.actions).reshape(self.batch_size[0], -1).clone(),
             "su": e.su.float().unsqueeze(-1),
         }
 
