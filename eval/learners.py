@@ -167,10 +167,29 @@ def markdown(doc: dict, summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def parse_runs(p, values: list[str], labels: tuple[str, ...] | None = None) -> dict[str, list[Path]]:
+    """`--run LABEL=DIR[,DIR...]` values -> {label: one path per training seed}; p.error (one line, exit 2) on a
+    malformed value, a label outside `labels` (when given) or a path without a checkpoint."""
+    from agents.learned import run_checkpoint
+
+    runs = {}
+    for r in values:
+        label, sep, dirs = r.partition("=")
+        paths = [Path(x) for x in dirs.split(",") if x]
+        if labels is not None and (not sep or label not in labels or not paths):
+            p.error(f"--run {r!r}: write " + " or ".join(f"{x}=DIR[,DIR...]" for x in labels))
+        if not sep or not label or not paths:
+            p.error(f"--run {r!r}: write LABEL=DIR[,DIR...], e.g. H2RL=runs/h2rl/s1,runs/h2rl/s2")
+        missing = [str(x) for x in paths if not run_checkpoint(x).is_file()]
+        if missing:
+            p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
+        runs[label] = paths
+    return runs
+
+
 def main(argv=None) -> int:
     from agents.cli import Parser, on_off, output_path, seed
     from agents.heuristics import RULES
-    from agents.learned import run_checkpoint
 
     p = Parser(prog="python -m eval.learners", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="env2")
@@ -196,16 +215,7 @@ def main(argv=None) -> int:
         doc = json.loads(Path(a.markdown).read_text())
         print(markdown(doc, summarise(doc)), end="")
         return 0
-    runs = {}
-    for r in a.run:
-        label, sep, dirs = r.partition("=")
-        paths = [Path(x) for x in dirs.split(",") if x]
-        if not sep or not label or not paths:
-            p.error(f"--run {r!r}: write LABEL=DIR[,DIR...], e.g. H2RL=runs/h2rl/s1,runs/h2rl/s2")
-        missing = [str(x) for x in paths if not run_checkpoint(x).is_file()]
-        if missing:
-            p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
-        runs[label] = paths
+    runs = parse_runs(p, a.run)
     if not runs or a.episodes < 1 or a.search_episodes < 0 or a.search_width < 1 or a.search_children < 1:
         p.error("give at least one --run, --episodes >= 1, --search-episodes >= 0, --search-width and "
                 "--search-children >= 1")

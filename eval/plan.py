@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
 
 def _su(policy, bs, episodes, seed, rules) -> list[float]:
@@ -79,16 +78,9 @@ def main(argv=None) -> int:
     from agents.learned import CheckpointError, load_agent, run_checkpoint
     from agents.policy import get_ruleset
 
-    runs = {}
-    for r in a.run:
-        label, sep, dirs = r.partition("=")
-        paths = [Path(x) for x in dirs.split(",") if x]
-        if not sep or label not in ("H2RL", "PPO") or not paths:
-            p.error(f"--run {r!r}: write H2RL=DIR[,DIR...] or PPO=DIR[,DIR...]")
-        missing = [str(x) for x in paths if not run_checkpoint(x).is_file()]
-        if missing:
-            p.error(f"--run {label}: no checkpoint at {', '.join(missing)}; train it with `python -m agents.train`")
-        runs[label] = paths
+    from eval.learners import parse_runs
+
+    runs = parse_runs(p, a.run, labels=("H2RL", "PPO"))
     if not runs:
         p.error("give at least one --run LABEL=DIR[,DIR...]")
     try:
