@@ -54,14 +54,14 @@ def main(argv=None) -> int:
             print(f"--workers {w}: {wall:.1f} s", file=sys.stderr, flush=True)
     one, many = runs[1], runs[a.workers]
     same = _strip(one["doc"]["episodes_detail"]) == _strip(many["doc"]["episodes_detail"])
+    placed = {w: sum(s.get("placements", 0) for s in r["doc"]["policies"].values()) for w, r in runs.items()}
     out = {"command": "python -m eval.bench_workers " + " ".join(argv), "episodes": a.episodes, "workers": a.workers,
            "cpus": default_workers(), "args": extra, "wall_s": {"1": one["wall_s"], str(a.workers): many["wall_s"]},
            "speedup": round(one["wall_s"] / many["wall_s"], 2), "same_numbers": same,
            "exec_su": {n: s.get("exec_su") for n, s in one["doc"]["policies"].items()},
            # the whole run's wall time over the boxes it placed (every policy, every episode): the main job's s/box
-           "placements": sum(s.get("placements", 0) for s in one["doc"]["policies"].values()),
-           "wall_per_box_s": {str(w): round(r["wall_s"] / max(1, sum(s.get("placements", 0) for s in r["doc"]["policies"].values())), 2)
-                              for w, r in runs.items()},
+           "placements": placed[1],
+           "wall_per_box_s": {str(w): round(r["wall_s"] / max(1, placed[w]), 2) for w, r in runs.items()},
            "profile": one["doc"].get("profile"), "anchor_mm": one["doc"].get("anchor_mm"), "opening": one["doc"].get("opening"),
            "load_before": round(load, 2)}
     if a.out:
