@@ -200,9 +200,10 @@ def test_env2_gets_a_derived_catalogue_with_the_grids_boxes():
 
 
 def test_exact_perception_plans_what_the_grid_plays(tmp_path):
-    """With clean depth the perceived map is the true one: the twin's decisions are the grid's decisions."""
+    """With clean depth in the ideal cell the perceived map is the true one: the twin's decisions are the grid's
+    decisions. (The real cell's carton and pick errors can leave a box off target, which no map then matches.)"""
     js, tr = tmp_path / "clean.json", tmp_path / "trace.jsonl"
-    assert real_sim.main(["--policy", "heuristic", *SHORT, "--noise", "none", "--rrd", "none", "--json", str(js),
+    assert real_sim.main(["--policy", "heuristic", *SHORT, "--noise", "none", "--profile", "ideal", "--rrd", "none", "--json", str(js),
                           "--trace", str(tr)]) == 0
     s = json.loads(js.read_text())["policies"]["heuristic"]
     assert s["grid_su"] == pytest.approx(s["planned_su"]) and s["hm_within1"] == 100.0
