@@ -162,33 +162,47 @@ class EpisodeResult:
 
 
 # ---------------------------------------------------------------------------- recording
-def _quat(xmat):
-    """rerun quaternion of a MuJoCo 3x3 rotation (flat, 9)."""
+def _xyzw(xmat) -> np.ndarray:
+    """Quaternion (x, y, z, w), rerun's order, of a MuJoCo 3x3 rotation (flat, 9)."""
     import mujoco
-    import rerun as rr
 
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.asarray(xmat, np.float64).reshape(9))
-    return rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])
+    return np.array([q[1], q[2], q[3], q[0]])
+
+
+def _quat(xmat):
+    """rerun quaternion of a MuJoCo 3x3 rotation (flat, 9)."""
+    import rerun as rr
+
+    return rr.Quaternion(xyzw=_xyzw(xmat))
+
+
+LINK_RADIUS_M, JOINT_RADIUS_M = 0.03, 0.035  # drawn sizes of the arm's links and joints [m]
+LINK_RGB, JOINT_RGB, HELD_RGB = (90, 140, 210), (60, 60, 70), (230, 180, 60)
+
+
+def _link_geometry(pts) -> tuple[np.ndarray, np.ndarray]:
+    """Capsules between consecutive joint centres, pts [..., J, 3] in [m] -> lengths [..., J-1] [m] and the
+    quaternions (x, y, z, w) [..., J-1, 4] that turn a capsule's +z axis onto its link."""
+    pts = np.asarray(pts, float)
+    seg = pts[..., 1:, :] - pts[..., :-1, :]
+    lengths = np.linalg.norm(seg, axis=-1)
+    z = np.where(lengths[..., None] > 1e-9, seg / np.maximum(lengths, 1e-12)[..., None], [0.0, 0.0, 1.0])
+    axis = np.stack([-z[..., 1], z[..., 0], np.zeros_like(z[..., 0])], -1)  # +z x z
+    s, c = np.linalg.norm(axis, axis=-1), z[..., 2]
+    half = np.arctan2(s, c) / 2
+    q = np.concatenate([axis / np.maximum(s, 1e-12)[..., None] * np.sin(half)[..., None], np.cos(half)[..., None]], -1)
+    parallel = np.where((c > 0)[..., None], [0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0])  # link along +-z
+    return lengths, np.where((s < 1e-9)[..., None], parallel, q)
 
 
 def _links(rr, pts):
     """The arm's links as solid capsules between consecutive joint centres [m]."""
     pts = np.asarray(pts, float)
-    seg = pts[1:] - pts[:-1]
-    lengths = np.linalg.norm(seg, axis=1)
-    quats = []
-    for v, n in zip(seg, lengths):
-        z = v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
-        axis = np.cross([0.0, 0.0, 1.0], z)  # rotate +z (the capsule's axis) onto the link
-        s, c = np.linalg.norm(axis), float(z[2])
-        if s < 1e-9:
-            quats.append([0.0, 0.0, 0.0, 1.0] if c > 0 else [1.0, 0.0, 0.0, 0.0])
-        else:
-            half = np.arctan2(s, c) / 2
-            quats.append([*(axis / s * np.sin(half)), np.cos(half)])
-    return rr.Capsules3D(lengths=lengths, radii=np.full(len(lengths), 0.03), translations=pts[:-1],
-                         quaternions=[rr.Quaternion(xyzw=q) for q in quats], colors=[[90, 140, 210]], fill_mode="solid")
+    lengths, quats = _link_geometry(pts)
+    return rr.Capsules3D(lengths=lengths, radii=np.full(len(lengths), LINK_RADIUS_M), translations=pts[:-1],
+                         quaternions=quats, colors=[LINK_RGB], fill_mode="solid")
 
 
 def _colour_map(values, lo: float, hi: float, cmap: str, px: int = 8) -> np.ndarray:
@@ -240,6 +254,7 @@ class Recorder:
         self.path = path
         self._step = Counter()
         self._sim_offset = Counter()  # [s] simulated time of a policy's earlier episodes
+        self._moves: dict[str, list] = {}  # policy -> arm samples (t, joints, held) not yet logged
         if not path and not spawn:
             return
         import rerun as rr
@@ -280,12 +295,21 @@ class Recorder:
             self._emit("bin", centre=box[0], half=box[1])
 
     def motion(self, policy: str, a):
-        """The arm (a twin.cell.ArmState: it and the box it holds) during a move, on the `sim_time` timeline [s]."""
-        held = None if a.held is None else (a.held.centre, a.held.half, _quat(a.held.rotation))
-        self._emit("motion", policy=policy, t=a.time, pts=a.joints, held=held)
+        """The arm (a twin.cell.ArmState: it and the box it holds) during a move, on the `sim_time` timeline [s].
+        Kept until the policy's next step or episode end, then logged as columns (one rerun call per entity)."""
+        held = None if a.held is None else (np.asarray(a.held.centre, float), np.asarray(a.held.half, float),
+                                            _xyzw(a.held.rotation))
+        self._moves.setdefault(policy, []).append((float(a.time), np.asarray(a.joints, float), held))
+
+    def _flush_motion(self, policy: str):
+        samples = self._moves.pop(policy, None)
+        if samples:
+            t, pts, held = zip(*samples)
+            self._emit("motion", policy=policy, t=np.array(t), pts=np.stack(pts), held=list(held))
 
     def end_episode(self, policy: str, sim_time: float, episode: int = -1, end: str = "", detail: str = "",
                     exec_su: float = float("nan"), planned_su: float = float("nan")):
+        self._flush_motion(policy)
         self._emit("end_episode", policy=policy, sim_time=sim_time, episode=episode, end=end, detail=detail,
                    exec_su=exec_su, planned_su=planned_su)
 
@@ -298,6 +322,7 @@ class Recorder:
              plan_centre, plan_half, rec: StepRecord, su: float, planned: float):
         if not self.on:
             return
+        self._flush_motion(policy)
         boxes = [(b.centre, b.half, _quat(b.rotation), b.label) for b in cell.contents()]
         a = cell.arm()
         self._emit("step", policy=policy, episode=episode, rgb=rgb, depth=np.asarray(depth), perceived=np.asarray(perceived),
@@ -310,16 +335,31 @@ class Recorder:
         self.rec.log("world/bin", self.rr.Boxes3D(centers=[centre], half_sizes=[half], colors=[[160, 160, 160]]), static=True)
 
     def _log_motion(self, policy, t, pts, held):
+        """Samples of one move: t [N] [s], joint centres pts [N, J, 3] [m], held: per sample None or (centre, half,
+        xyzw). Sent as columns on `sim_time` alone."""
         rr, R = self.rr, self.rec
-        R.set_time("sim_time", duration=self._sim_offset[policy] + t)
-        R.log(f"{policy}/world/robot/links", _links(rr, pts))
-        R.log(f"{policy}/world/robot/joints", rr.Points3D(pts, radii=0.035, colors=[[60, 60, 70]]))
-        if held is not None:
-            pos, size, quat = held
-            R.log(f"{policy}/world/held", rr.Boxes3D(centers=[pos], half_sizes=[size], quaternions=[quat],
-                                                     colors=[[230, 180, 60]]))
-        else:
-            R.log(f"{policy}/world/held", rr.Clear(recursive=False))
+        n, j = pts.shape[:2]
+        time = lambda ts: [rr.TimeColumn("sim_time", duration=self._sim_offset[policy] + np.asarray(ts))]  # noqa: E731
+        lengths, quats = _link_geometry(pts)
+        k = n * (j - 1)
+        # per instance: partitioned by sample; radius, colour and fill: one per sample, which rerun applies to all
+        R.send_columns(f"{policy}/world/robot/links", time(t), rr.Capsules3D.columns(
+            lengths=lengths.reshape(k), translations=pts[:, :-1].reshape(k, 3),
+            quaternions=quats.reshape(k, 4)).partition([j - 1] * n))
+        R.send_columns(f"{policy}/world/robot/links", time(t), rr.Capsules3D.columns(
+            radii=np.full(n, LINK_RADIUS_M), colors=np.tile(LINK_RGB, (n, 1)), fill_mode=[rr.components.FillMode.Solid] * n))
+        R.send_columns(f"{policy}/world/robot/joints", time(t), rr.Points3D.columns(
+            positions=pts.reshape(n * j, 3)).partition([j] * n))
+        R.send_columns(f"{policy}/world/robot/joints", time(t), rr.Points3D.columns(
+            radii=np.full(n, JOINT_RADIUS_M), colors=np.tile(JOINT_RGB, (n, 1))))
+        on = [i for i, h in enumerate(held) if h is not None]
+        off = [i for i, h in enumerate(held) if h is None]
+        if on:
+            c, half, q = (np.stack(v) for v in zip(*(held[i] for i in on)))
+            R.send_columns(f"{policy}/world/held", time(t[on]), rr.Boxes3D.columns(
+                centers=c, half_sizes=half, quaternions=q, colors=np.tile(HELD_RGB, (len(on), 1))).partition([1] * len(on)))
+        if off:
+            R.send_columns(f"{policy}/world/held", time(t[off]), rr.Clear.columns(is_recursive=[False] * len(off)))
 
     def _log_end_episode(self, policy, sim_time, episode=-1, end="", detail="", exec_su=float("nan"),
                          planned_su=float("nan")):
@@ -355,7 +395,7 @@ class Recorder:
             R.log(f"{p}/world/boxes", rr.Clear(recursive=False))
         if chain is not None:
             R.log(f"{p}/world/robot/links", _links(rr, chain))
-            R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=0.035, colors=[[60, 60, 70]]))
+            R.log(f"{p}/world/robot/joints", rr.Points3D(chain, radii=JOINT_RADIUS_M, colors=[JOINT_RGB]))
         if len(tcp_path) > 1:
             R.log(f"{p}/world/tcp_path", rr.LineStrips3D([tcp_path], colors=[[230, 120, 20]], radii=0.002))
         if plan_centre is not None:
@@ -373,6 +413,8 @@ class Recorder:
 
     def close(self):
         if self.on:
+            for policy in list(self._moves):
+                self._flush_motion(policy)
             self.rec.flush()
             self.rec.disconnect()  # closes the file sink: the recording is complete on disk
 
