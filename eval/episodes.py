@@ -24,6 +24,7 @@ from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
 from twin.episode import FATAL, twin_catalogue
 from twin.episode import episode_sequence as twin_episode_sequence
+from twin.perception import ANCHOR_SHARE
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
@@ -711,10 +712,6 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-# The plan anchor's default reach, as a share of the catalogue's cell: just under half a cell, so a perceived height
-# is never drawn to a neighbouring level (docs/main-job.md, "Plan anchor": 4.9 mm for env2r's 10 mm cells).
-ANCHOR_SHARE = 0.49
-
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
                "track_bin", "frames", "profile", "anchor_mm")
 RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0}  # keys that files written before them lack
@@ -878,11 +875,10 @@ def grid_reference(name: str, setup: Setup, args, cache: dict) -> dict:
             "grid_su_episodes": [round(v, 4) for v in su]}
 
 
-def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
-    """Check --policy and load the learned agents; returns the runnable names. An unavailable agent in the
-    default list is reported in doc['policies'] and skipped; one asked for explicitly is an error."""
-    explicit = args.policy is not None
-    names = list(args.policy) if explicit else list(DEFAULT_POLICIES)
+def check_policies(args, setup: Setup) -> list[str]:
+    """The policy names --policy asks for (default: DEFAULT_POLICIES), checked against the other flags; nothing is
+    loaded. RealSimError names what is wrong."""
+    names = list(args.policy) if args.policy is not None else list(DEFAULT_POLICIES)
     bad = [n for n in names if n not in POLICIES and not is_plugin(n)]
     if bad:
         raise RealSimError(f"--policy: unknown {', '.join(bad)}; choose from {', '.join(POLICIES)}, or module.path:factory")
@@ -896,6 +892,14 @@ def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
                            f"{' / '.join(LEARNED_POLICIES)}")
     if args.checkpoint is not None and not any(n in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
+    return names
+
+
+def resolve_policies(args, setup: Setup, cache: dict, doc: dict) -> list[str]:
+    """Check --policy and load the learned agents; returns the runnable names. An unavailable agent in the
+    default list is reported in doc['policies'] and skipped; one asked for explicitly is an error."""
+    explicit = args.policy is not None
+    names = check_policies(args, setup)
     if any(n in LEARNED_POLICIES for n in names):
         from agents.learned import CheckpointError  # torch nets: imported only when a learned agent is asked for
     else:

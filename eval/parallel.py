@@ -36,35 +36,70 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def _init_worker(parent: int):
+def _init_worker(parent: int, preload: tuple[str, ...] = ()):
     _die_with_parent(parent)
     import torch
 
     torch.set_num_threads(1)
+    for name in preload:  # the jobs' modules, imported while the parent is still preparing them
+        importlib.import_module(name)
 
 
-def ordered_map(fn: Callable, jobs: Iterable, workers: int) -> Iterator:
-    """``fn(job)`` for every job, yielded in the jobs' order. workers <= 1: in this process, one after another.
+def _ready() -> None:
+    """A no-op job: submitting one per worker makes the pool start every process now."""
 
-    At most 2 * workers jobs are in flight; a job's exception is raised here, with the worker's traceback, when its
-    turn comes, and the jobs not yet started are cancelled."""
-    if workers <= 1:
+
+class Workers:
+    """``n`` worker processes (``spawn``, one torch thread each), started at construction: each imports ``preload``
+    (module names) while the caller goes on preparing the jobs. Use as a context manager, or call ``close``."""
+
+    def __init__(self, n: int, preload: Iterable[str] = ()):
+        self.n = n
+        self.ex = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
+                                      initargs=(os.getpid(), tuple(preload)))
+        for _ in range(n):
+            self.ex.submit(_ready)
+
+    def map(self, fn: Callable, jobs: Iterable) -> Iterator:
+        """``fn(job)`` for every job, yielded in the jobs' order; at most 2 * n jobs in flight. A job's exception is
+        raised here, with the worker's traceback, when its turn comes, and the jobs not yet started are cancelled."""
+        it = iter(jobs)
+        pending = deque(self.ex.submit(fn, j) for _, j in zip(range(2 * self.n), it))
+        try:
+            while pending:
+                result = pending.popleft().result()
+                j = next(it, _END)
+                if j is not _END:
+                    pending.append(self.ex.submit(fn, j))
+                yield result
+        finally:
+            for f in pending:
+                f.cancel()
+
+    def close(self) -> None:
+        self.ex.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> "Workers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def ordered_map(fn: Callable, jobs: Iterable, workers: int, pool: Workers | None = None) -> Iterator:
+    """``fn(job)`` for every job, yielded in the jobs' order. workers <= 1: in this process, one after another;
+    else in ``pool`` (left open) or in a pool of ``workers`` processes made for these jobs (Workers.map)."""
+    if pool is None and workers <= 1:
         for j in jobs:
             yield fn(j)
         return
-    it = iter(jobs)
-    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-                             initargs=(os.getpid(),))
+    own = pool is None
+    pool = Workers(workers) if own else pool
     try:
-        pending = deque(ex.submit(fn, j) for _, j in zip(range(2 * workers), it))
-        while pending:
-            result = pending.popleft().result()
-            for j in (next(it, _END),):
-                if j is not _END:
-                    pending.append(ex.submit(fn, j))
-            yield result
+        yield from pool.map(fn, jobs)
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        if own:
+            pool.close()
 
 
 _END = object()
@@ -114,8 +149,10 @@ def ray_map(fn: Callable, jobs: Iterable, address: str, cpus_per_job: float = 1.
         ray.shutdown()
 
 
-def job_stream(fn: Callable, jobs: Iterable, workers: int, ray_address: str | None = None, env: dict | None = None) -> Iterator:
-    """``fn(job)`` in job order: as Ray tasks where ``ray_address`` is given, else in ``workers`` processes."""
+def job_stream(fn: Callable, jobs: Iterable, workers: int, ray_address: str | None = None, env: dict | None = None,
+               pool: Workers | None = None) -> Iterator:
+    """``fn(job)`` in job order: as Ray tasks where ``ray_address`` is given, else in ``pool`` or ``workers``
+    processes."""
     if ray_address:
         return ray_map(fn, jobs, ray_address, env=env)
-    return ordered_map(fn, jobs, workers)
+    return ordered_map(fn, jobs, workers, pool)

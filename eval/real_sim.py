@@ -39,7 +39,7 @@ from agents.cli import Parser, device, on_off, output_dir, output_path, progress
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
 from eval.episodes import (ANCHOR_SHARE, COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
-                           blueprint, build_policy, episode_from_dict, episode_job, episode_sequence, format_table,
+                           blueprint, build_policy, check_policies, episode_from_dict, episode_job, episode_sequence, format_table,
                            get_ruleset, git_commit, grid_episode, grid_reference, load_partial, make_setup,
                            resolve_policies, run_episode, summarise, trace_line, twin_catalogue, worker_env)
 
@@ -108,11 +108,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run(args) -> dict:
     """Run every policy; returns the JSON document (also written to --json)."""
+    from eval.parallel import Workers
+
+    setup = make_setup(args)
+    if args.resume and not args.json:
+        raise RealSimError("--resume needs --json PATH (the partial results to continue)")
+    # the worker processes start now and import the episode code while this process loads the agents
+    n_jobs = len(check_policies(args, setup)) * args.episodes
+    early = min(args.workers, n_jobs) if not args.ray_address else 1
+    pool = Workers(early, preload=("eval.episodes",)) if early > 1 else None
+    try:
+        return _run(args, setup, pool)
+    finally:
+        if pool is not None:
+            pool.close()
+
+
+def _run(args, setup, pool) -> dict:
     from tqdm import tqdm
 
     from eval.parallel import job_stream
 
-    setup = make_setup(args)
     rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
     cache: dict = {}
     doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
@@ -124,8 +140,6 @@ def run(args) -> dict:
            "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
-    if args.resume and not args.json:
-        raise RealSimError("--resume needs --json PATH (the partial results to continue)")
     done = load_partial(args.json, doc) if args.resume else {}
     results = {n: [r for r in done.get(n, []) if r.episode < args.episodes] for n in runnable}
     todo = [(n, e) for n in runnable for e in range(len(results[n]), args.episodes)]
@@ -156,7 +170,7 @@ def run(args) -> dict:
             if workers > 1 or args.ray_address:
                 ckpt = {n: args.checkpoint if n in LEARNED_POLICIES else None for n in runnable}
                 stream = job_stream(episode_job, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers,
-                                    args.ray_address, env=worker_env())
+                                    args.ray_address, env=worker_env(), pool=pool)
             else:
                 stream = map(in_process, todo)
             for (n, e), (res, tape) in zip(todo, stream):

@@ -129,13 +129,19 @@ def render(results: Path = RESULTS) -> str:
     if f.is_file():
         doc = _load(f)
         w = doc["workers"]
+        walls = {k: v if isinstance(v, list) else [v] for k, v in doc["wall_s"].items()}  # one run: a number
+        speedups = doc.get("speedups", [doc["speedup"]])
+        rows = "\n".join(f"| {i + 1} | {a} | {b} | {r:.2f} |" for i, (a, b, r) in enumerate(zip(walls["1"], walls[str(w)], speedups)))
+        slow = doc.get("episode_slowdown")
         out += ["## Main job in worker processes", "", f"`{doc['command']}`", "",
                 f"`python -m eval.real_sim {' '.join(doc['args'])}` with {doc['episodes']} episodes per policy on "
-                f"{doc['cpus']} cores (1-min load average before the runs: {doc['load_before']}):", "",
-                "| workers | wall s | speed-up | per-episode numbers |", "|---:|---:|---:|---|",
-                f"| 1 | {doc['wall_s']['1']} | 1.00 | |",
-                f"| {w} | {doc['wall_s'][str(w)]} | {doc['speedup']:.2f} | "
-                f"{'the same as with 1 worker' if doc['same_numbers'] else 'DIFFERENT from 1 worker'} |", ""]
+                f"{doc['cpus']} cores (1-min load average before the runs: {doc['load_before']}), `--workers 1` and "
+                f"`--workers {w}` alternating:", "",
+                f"| pair | 1 worker, wall s | {w} workers, wall s | speed-up |", "|---:|---:|---:|---:|", rows, "",
+                f"Speed-up (median over pairs): **{doc['speedup']:.2f}x**; per-episode numbers "
+                f"{'the same as with 1 worker' if doc['same_numbers'] else 'DIFFERENT from 1 worker'}"
+                + (f"; an episode runs {slow:.2f}x as long beside another as alone (summed episode wall times)" if slow else "")
+                + f"; {doc['wall_per_box_s'][str(w)]} s of wall time per placed box with {w} workers ({doc['placements']} boxes).", ""]
     f = results / "bench_twin_env.json"
     if f.is_file():
         doc = _load(f)

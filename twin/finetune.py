@@ -2,11 +2,12 @@
 (twin.torchrl_env.TwinPlacementEnv in TorchRL's ParallelEnv) instead of the grid.
 
     python -m twin.finetune --init agents/checkpoints/env2_student.pt --workers 2 --total-steps 4096 \\
-        --run-dir runs/finetune/s1 --seed 1 [--boxes env2r] [--noise default] [--profile ideal|real] [--rules literal]
-        [agents.train flags]
+        --run-dir runs/finetune/s1 --seed 1 [--boxes env2r] [--noise default] [--profile real] [--anchor MM]
+        [--opening on] [--rules literal] [agents.train flags]
 
 The policy sees the perceived heightmap and the mask on it, and is rewarded for the volume that comes to rest in
-the bin (normalised by the bin volume, as on the grid). Worker i of n plays the twin episodes i, i + n, ... of run
+the bin (normalised by the bin volume, as on the grid). The cell is the main job's by default (eval.real_sim: the
+`real` profile, the plan anchor at 0.49 of the catalogue's cell, the 2x2 opening). Worker i of n plays the twin episodes i, i + n, ... of run
 seed `--twin-seed` (default 1000 + --seed, apart from the main job's seed 0). The run's greedy evaluations
 (--eval-every) are on the grid; judge the result in the twin with
 ``python -m eval.real_sim --policy ppo --checkpoint RUN/checkpoint.pt``. Checkpoints, --resume and --max-wall-s
@@ -19,7 +20,7 @@ import sys
 
 
 def env_factory(seed: int, *, box_set: str, workers: int, twin_seed: int, rules: str, noise: str, max_boxes: int,
-                profile: str = "ideal"):
+                profile: str = "ideal", anchor_mm: float = 0.0, opening: bool = False):
     """ParallelEnv of `workers` placement-level twins (batch [workers]); `seed` (agents.train's env seed, which moves
     on with the step a resumed run starts from) offsets the episodes so a resumed run does not replay them."""
     from torchrl.envs import ParallelEnv
@@ -28,12 +29,14 @@ def env_factory(seed: int, *, box_set: str, workers: int, twin_seed: int, rules:
 
     first = int(seed) % 1_000_000 * workers
     make = [functools.partial(TwinPlacementEnv, box_set, seed=twin_seed, rules=rules, noise=noise, max_boxes=max_boxes,
-                              profile=profile, normalize_reward=True, first_episode=first + i, episode_stride=workers) for i in range(workers)]
+                              profile=profile, anchor_mm=anchor_mm, opening=opening, normalize_reward=True,
+                              first_episode=first + i, episode_stride=workers) for i in range(workers)]
     return ParallelEnv(workers, make, mp_start_method="spawn")
 
 
 def main(argv=None) -> int:
     from agents import train
+    from twin.perception import ANCHOR_SHARE
     from agents.cli import Parser, positive_int
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -43,7 +46,11 @@ def main(argv=None) -> int:
     p.add_argument("--twin-seed", type=int, default=None, help="run seed of the twin episodes (default 1000 + --seed)")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--max-boxes", type=positive_int, default=30)
-    p.add_argument("--profile", default="ideal", help="how imperfect the twin's cell is: ideal, real or a profile JSON file (twin.profile)")
+    p.add_argument("--profile", default="real", help="how imperfect the twin's cell is: ideal, real or a profile JSON file "
+                   "(twin.profile; default: %(default)s, the main job's)")
+    p.add_argument("--anchor", type=float, default=None, help="plan anchor [mm]: perceived heights this near the plan's "
+                   f"level read it; 0 = off (default: {ANCHOR_SHARE:g} of the catalogue's cell, the main job's)")
+    p.add_argument("--opening", choices=("on", "off"), default="on", help="2x2 opening of the perceived levels (default: %(default)s)")
     ours, rest = p.parse_known_args(argv)
     defaults = [("--env", "env2"), ("--num-envs", str(ours.workers)), ("--rollout-len", "16"), ("--minibatch", "64"),
                 ("--eval-episodes", "64"), ("--eval-every", "4"), ("--ckpt-every", "1")]
@@ -60,10 +67,20 @@ def main(argv=None) -> int:
         load_profile(ours.profile)  # before any work
     except ProfileError as e:
         p.error(f"--profile: {e}")
+    from agents.boxes import BoxSetError, load_box_set
+
+    try:
+        cell_mm = load_box_set(ours.boxes).cell_mm
+    except BoxSetError as e:
+        p.error(f"--boxes: {e}")
+    anchor = ANCHOR_SHARE * cell_mm if ours.anchor is None else ours.anchor
+    if not 0 <= anchor < cell_mm / 2:
+        p.error(f"--anchor must be in [0, {cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
     twin_seed = 1000 + args.seed if ours.twin_seed is None else ours.twin_seed
     factory = functools.partial(env_factory, box_set=ours.boxes, workers=ours.workers, twin_seed=twin_seed,
                                 rules="literal" if args.rules == "default" else args.rules, noise=ours.noise,
-                                max_boxes=ours.max_boxes, profile=ours.profile)
+                                max_boxes=ours.max_boxes, profile=ours.profile, anchor_mm=anchor,
+                                opening=ours.opening == "on")
     train.run_main(args, env_factory=factory)
     return 0
 

@@ -57,6 +57,9 @@ class CameraFailure(RuntimeError):
 MIN_SEEN = 0.2
 MAX_FRAMES = 10  # frames fused per decision at most: 10 at the D435i's 30 fps are a third of a second
 MAX_DEPTH_M = 20.0  # [m] a median valid depth above this is not metres (a D435i reads at most ~10 m)
+# The plan anchor's default reach, as a share of the catalogue's cell: just under half a cell, so a perceived height
+# is never drawn to a neighbouring level (docs/main-job.md, "Plan anchor": 4.9 mm for env2r's 10 mm cells).
+ANCHOR_SHARE = 0.49
 
 
 class CalibrationError(ValueError):
