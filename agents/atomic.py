@@ -15,6 +15,17 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def atomic_save(obj, path: str | Path) -> None:
+    """``torch.save(obj)`` to `path` through a temporary file in the same folder (created if missing) and a rename."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
 def _plain(v):
     """numpy scalars and arrays as JSON numbers and lists; anything else is a TypeError (no silent coercion)."""
     import numpy as np

@@ -23,8 +23,8 @@ from pathlib import Path
 import torch
 
 from agents.nets import ActorNet, CriticNet
-from agents.atomic import atomic_write_text
-from agents.train import CheckpointError, atomic_save, load_checkpoint
+from agents.atomic import atomic_save, atomic_write_text
+from agents.checkpoint import CheckpointError, load_checkpoint
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 KINDS = {"h2rl": "student", "student": "student", "ppo": "ppo", "teacher": "teacher"}

@@ -40,9 +40,10 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MaskedCategorical
 
+from agents.atomic import atomic_save
+from agents.checkpoint import CKPT_FORMAT, CheckpointError, load_checkpoint
 from agents.nets import ActorNet, CriticNet, net_config
 
-CKPT_FORMAT = "boxtwin.h2rl/1"
 ALGOS = ("teacher", "student", "ppo")
 LR_SCHEDULES = ("constant", "linear")
 
@@ -321,34 +322,6 @@ def make_nets(args: Args, bin_size):
 
 
 # ---------------------------------------------------------------- checkpoints
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used; the message names the problem and the fix."""
-
-
-def atomic_save(obj, path: Path):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path, env: str | None = None) -> dict:
-    """Read a checkpoint written by this module; CheckpointError (one line) if it is not usable."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} not found: train one with `python -m agents.train` or pass --checkpoint PATH")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises several types for a damaged file
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({type(e).__name__}); re-download or retrain it") from None
-    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
-        raise CheckpointError(f"checkpoint {path} is not a {CKPT_FORMAT} file; pass a checkpoint written by `python -m agents.train`")
-    if env is not None and Path(env).stem != Path(ck["env"]).stem:
-        raise CheckpointError(f"checkpoint {path} was trained on env {ck['env']!r}, not {env!r}; pass --env {ck['env']} or a checkpoint for {env}")
-    return ck
-
-
 def git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,

@@ -87,7 +87,7 @@ def evaluate_run(run: Path, env: str, rules: str, episodes: int, seed: int) -> d
     from agents.boxes import load_box_set
     from agents.learned import LearnedAgent
     from agents.policy import evaluate, get_ruleset
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     ck = load_checkpoint(run / "checkpoint.pt")
     agent = LearnedAgent(ck)

@@ -156,6 +156,8 @@ class EpisodeResult:
     end_detail: str = ""  # no_feasible: whether the true map still had room, and how the perceived map differed
     bin_corrections: int = 0  # --track-bin: frames in which the rim fit re-aimed perception
     bin_shift_mm: tuple | None = None  # --track-bin: the episode's last rim fit relative to the start calibration (x, y, z) [mm]
+    grid_su: float = float("nan")  # the same policy and episode on the grid alone (grid_episode), where computed
+    grid_compactness: float = float("nan")
 
     @property
     def gap(self) -> float:
@@ -326,10 +328,22 @@ class Recorder:
         self._flush_motion(policy)
         boxes = [(b.centre, b.half, _quat(b.rotation), b.label) for b in cell.contents()]
         a = cell.arm()
-        self._emit("step", policy=policy, episode=episode, rgb=rgb, depth=np.asarray(depth), perceived=np.asarray(perceived),
-                   true_hm=None if true_hm is None else np.asarray(true_hm), chain=None if a is None else a.joints,
-                   tcp_path=tcp_path, action=action, sku=sku, plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su,
-                   planned=planned, boxes=boxes)
+        # encoded here, where the episode runs (a worker process), so the recording process only writes them
+        jpeg = None
+        if rgb is not None:
+            import cv2
+
+            jpeg = cv2.imencode(".jpg", np.ascontiguousarray(np.asarray(rgb)[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+        perceived = np.asarray(perceived)
+        top = max(int(np.max(perceived)) if true_hm is None else max(int(np.max(true_hm)), int(np.max(perceived))), 1)
+        maps = {"perceived": _colour_map(perceived, 0, top, "viridis")}
+        if true_hm is not None:  # a cell that knows the truth (the twin)
+            maps["true"] = _colour_map(true_hm, 0, top, "viridis")
+            maps["difference"] = _colour_map(perceived.astype(float) - true_hm, -3, 3, "RdBu_r")
+        self._emit("step", policy=policy, episode=episode, jpeg=jpeg,
+                   depth_mm=np.round(np.asarray(depth) * 1000.0).astype(np.uint16), maps=maps,
+                   chain=None if a is None else a.joints, tcp_path=tcp_path, action=action, sku=sku,
+                   plan_centre=plan_centre, plan_half=plan_half, rec=rec, su=su, planned=planned, boxes=boxes)
 
     # -- what is logged
     def _log_bin(self, centre, half):
@@ -371,7 +385,7 @@ class Recorder:
                 f"episode {episode} ended: {end}{' (' + detail + ')' if detail else ''}; executed SU {100 * exec_su:.2f} %, "
                 f"planned {100 * planned_su:.2f} %", level=level))
 
-    def _log_step(self, policy, episode, rgb, depth, perceived, true_hm, chain, tcp_path, action, sku, plan_centre,
+    def _log_step(self, policy, episode, jpeg, depth_mm, maps, chain, tcp_path, action, sku, plan_centre,
                   plan_half, rec, su, planned, boxes):
         rr, R = self.rr, self.rec
         n = self._step[policy]
@@ -379,15 +393,12 @@ class Recorder:
         R.set_time("step", sequence=n)
         R.set_time("episode", sequence=episode)
         p = policy
-        if rgb is not None:
-            R.log(f"{p}/camera/rgb", rr.Image(rgb).compress(jpeg_quality=85))
+        if jpeg is not None:
+            R.log(f"{p}/camera/rgb", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
         # 16-bit millimetres, as the D435i streams it (0 = hole)
-        R.log(f"{p}/camera/depth", rr.DepthImage(np.round(depth * 1000.0).astype(np.uint16), meter=1000.0))
-        top = max(int(np.max(perceived)) if true_hm is None else max(int(np.max(true_hm)), int(np.max(perceived))), 1)
-        R.log(f"{p}/heightmap/perceived", rr.Image(_colour_map(perceived, 0, top, "viridis")))
-        if true_hm is not None:  # a cell that knows the truth (the twin)
-            R.log(f"{p}/heightmap/true", rr.Image(_colour_map(true_hm, 0, top, "viridis")))
-            R.log(f"{p}/heightmap/difference", rr.Image(_colour_map(np.asarray(perceived, float) - true_hm, -3, 3, "RdBu_r")))
+        R.log(f"{p}/camera/depth", rr.DepthImage(depth_mm, meter=1000.0))
+        for name, img in maps.items():  # perceived, and in a cell that knows the truth (the twin) true and difference
+            R.log(f"{p}/heightmap/{name}", rr.Image(img))
         if boxes:
             centres, halves, quats, labels = (list(v) for v in zip(*boxes))
             R.log(f"{p}/world/boxes", rr.Boxes3D(centers=centres, half_sizes=halves, quaternions=quats, labels=labels,
@@ -863,12 +874,17 @@ def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
     return float(b.su[0]), float(b.placed_volume[0]) / (b.W * b.L * top)
 
 
-def grid_reference(name: str, setup: Setup, args, cache: dict) -> dict:
-    """The same policy on the grid alone, same episodes (eval.grid's number for them)."""
+def grid_reference(name: str, setup: Setup, args, cache: dict, results: list[EpisodeResult] = ()) -> dict:
+    """The same policy on the grid alone, same episodes (eval.grid's number for them); an episode in `results`
+    whose grid numbers its job already computed (main_job_episode) is not played again."""
+    done = {r.episode: (r.grid_su, r.grid_compactness) for r in results if np.isfinite(r.grid_su)}
     su, comp = [], []
     for e in range(args.episodes):
-        pol = build_policy(name, setup, e, args.checkpoint if name in LEARNED_POLICIES else None, args.device, cache)
-        s, c = grid_episode(pol, setup, e)
+        if e in done:
+            s, c = done[e]
+        else:
+            pol = build_policy(name, setup, e, args.checkpoint if name in LEARNED_POLICIES else None, args.device, cache)
+            s, c = grid_episode(pol, setup, e)
         su.append(100 * s)
         comp.append(100 * c)
     return {"grid_su": float(np.mean(su)), "grid_su_sem": mean_sem(su)[1], "grid_compactness": float(np.mean(comp)),
@@ -933,3 +949,17 @@ def episode_job(job: tuple) -> tuple[EpisodeResult, Tape]:
     pol = build_policy(name, setup, episode, checkpoint, device, _WORKER_CACHE)
     tape = Tape(record)
     return run_episode(setup, name, pol, episode, tape, perception=perception[0] if perception else None), tape
+
+
+def add_grid_episode(res: EpisodeResult, setup: Setup, checkpoint: str | None, device: str, cache: dict) -> EpisodeResult:
+    """`res` with the same policy's grid numbers for its episode (grid_episode, a fresh policy as grid_reference's)."""
+    pol = build_policy(res.policy, setup, res.episode, checkpoint, device, cache)
+    res.grid_su, res.grid_compactness = grid_episode(pol, setup, res.episode)
+    return res
+
+
+def main_job_episode(job: tuple) -> tuple[EpisodeResult, Tape]:
+    """episode_job, then the same episode on the grid alone (the main job's grid column), in the same worker."""
+    res, tape = episode_job(job)
+    setup, _, _, checkpoint, device, *_ = job
+    return add_grid_episode(res, setup, checkpoint, device, _WORKER_CACHE), tape

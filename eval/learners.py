@@ -40,7 +40,7 @@ def measure(env: str, rules: str, runs: dict[str, list[Path]], episodes: int, se
     from agents.evaluate import tagged
     from agents.learned import LearnedAgent, agent_env, run_checkpoint
     from agents.policy import evaluate, get_ruleset, make_policy
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     bs, rs = load_box_set(env), get_ruleset(rules, rotation=rotation)
     doc = {"env": env, "rules": rules, "rotation": "on" if rs.rules.rotation else "off", "episodes": episodes,

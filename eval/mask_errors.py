@@ -38,7 +38,7 @@ def measure(run: str, env: str, rules: str, episodes: int, seed: int, weights=(1
     from agents.evaluate import evaluate
     from agents.learned import LearnedAgent, agent_env, run_checkpoint
     from agents.policy import get_ruleset
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     bs, rs = load_box_set(env), get_ruleset(rules)
     agent = LearnedAgent(load_checkpoint(run_checkpoint(run), agent_env(bs)))
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
     if not run_checkpoint(a.run).is_file():
         p.error(f"--run {a.run}: no checkpoint file or run folder with checkpoint.pt there")
-    from agents.train import CheckpointError
+    from agents.checkpoint import CheckpointError
 
     try:
         rows = measure(a.run, a.env, a.rules, a.episodes, a.seed)

@@ -39,9 +39,10 @@ from agents.cli import Parser, device, on_off, output_dir, output_path, progress
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
 from eval.episodes import (ANCHOR_SHARE, COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
-                           blueprint, build_policy, check_policies, episode_from_dict, episode_job, episode_sequence, format_table,
-                           get_ruleset, git_commit, grid_episode, grid_reference, load_partial, make_setup,
-                           resolve_policies, run_episode, summarise, trace_line, twin_catalogue, worker_env)
+                           add_grid_episode, blueprint, build_policy, check_policies, episode_from_dict, episode_job,
+                           episode_sequence, format_table, get_ruleset, git_commit, grid_episode, grid_reference,
+                           load_partial, main_job_episode, make_setup, resolve_policies, run_episode, summarise,
+                           trace_line, twin_catalogue, worker_env)
 
 # the command line is this module's own; the rest is eval.episodes', named here for callers of eval.real_sim
 __all__ = ["build_parser", "main", "run", "COLUMNS", "DEFAULT_EPISODES", "DEFAULT_MAX_BOXES", "DEFAULT_POLICIES", "DEFAULT_RRD",
@@ -151,11 +152,12 @@ def _run(args, setup, pool) -> dict:
 
     def in_process(job):
         n, e = job
-        pol = build_policy(n, setup, e, args.checkpoint if n in LEARNED_POLICIES else None, args.device, cache)
-        return run_episode(setup, n, pol, e, recorder, bar=box_bar), None
+        ck = args.checkpoint if n in LEARNED_POLICIES else None
+        pol = build_policy(n, setup, e, ck, args.device, cache)
+        return add_grid_episode(run_episode(setup, n, pol, e, recorder, bar=box_bar), setup, ck, args.device, cache), None
 
     def finish(n):
-        doc["policies"][n] = {**summarise(results[n]), **grid_reference(n, setup, args, cache)}
+        doc["policies"][n] = {**summarise(results[n]), **grid_reference(n, setup, args, cache, results[n])}
         doc["episodes_detail"][n] = [asdict(r) for r in results[n]]
 
     try:
@@ -169,7 +171,7 @@ def _run(args, setup, pool) -> dict:
                     finish(n)  # all resumed
             if workers > 1 or args.ray_address:
                 ckpt = {n: args.checkpoint if n in LEARNED_POLICIES else None for n in runnable}
-                stream = job_stream(episode_job, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers,
+                stream = job_stream(main_job_episode, [(setup, n, e, ckpt[n], args.device, recorder.on) for n, e in todo], workers,
                                     args.ray_address, env=worker_env(), pool=pool)
             else:
                 stream = map(in_process, todo)

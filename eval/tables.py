@@ -181,7 +181,7 @@ def main(argv=None):
     if any(not 1 <= k <= 5 for k in a.buffers):
         p.error(f"--buffers {a.buffers}: buffer sizes must be in 1..5")
     from agents.boxes import BoxSetError, load_box_set
-    from agents.train import CheckpointError
+    from agents.checkpoint import CheckpointError
 
     for e in a.envs:
         try:

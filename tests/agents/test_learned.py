@@ -8,7 +8,8 @@ import torch
 from agents import learned
 from agents.engine import PackingBatch
 from agents.nets import ActorNet, CriticNet, net_config
-from agents.train import CKPT_FORMAT, atomic_save
+from agents.atomic import atomic_save
+from agents.checkpoint import CKPT_FORMAT
 
 
 def fake_checkpoint(path, env="env1", kind="student", bin_size=(20, 20, 20), actor=True, rules="default", support=0.9,
@@ -127,7 +128,7 @@ def test_each_shipped_agent_reproduces_its_card(card):
     from agents.boxes import load_box_set
     from agents.engine import PackingBatch
     from agents.evaluate import evaluate
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     c = json.loads(card.read_text())
     ck = load_checkpoint(card.with_suffix(".pt"))

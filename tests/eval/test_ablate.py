@@ -12,7 +12,7 @@ def test_a_rotation_off_row_is_evaluated_without_rotation(tmp_path):
     from agents.boxes import load_box_set
     from agents.learned import LearnedAgent
     from agents.policy import evaluate, get_ruleset
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     assert ablate.main(["--env", "zhao-rs", "--rules", "zhao2021", "--steps", "128", "--seeds", "1", "--eval-episodes", "16",
                         "--eval-seed", "10000", "--row", f"off=--rotation off {TINY}", "--out", str(tmp_path)]) == 0
@@ -28,7 +28,7 @@ def test_a_rotation_off_row_is_evaluated_without_rotation(tmp_path):
 
 def test_a_row_continues_each_seeds_own_checkpoint(tmp_path):
     """{seed} in a row's flags: the seed's run continues from that seed's checkpoint (--init-continue)."""
-    from agents.train import load_checkpoint
+    from agents.checkpoint import load_checkpoint
 
     base = ["--env", "zhao-rs", "--rules", "zhao2021", "--seeds", "2", "--eval-episodes", "4"]
     assert ablate.main([*base, "--steps", "128", "--row", f"a={TINY}", "--out", str(tmp_path / "a")]) == 0

@@ -6,6 +6,7 @@ import torch
 
 from agents.boxes import load_box_set
 from eval import real_sim
+from tests.shared import shared_dir
 
 SHORT = ["--episodes", "1", "--max-boxes", "3", "--seed", "3", "--quiet"]
 
@@ -15,11 +16,12 @@ def ppo_checkpoint(tmp_path_factory):
     """A learned agent for the env2 bin, zero training steps: exercises the learned path, not its skill."""
     from agents import train
 
-    d = tmp_path_factory.mktemp("ppo")
-    train.train(train.parse_args(["ppo", "--env", "env2", "--num-envs", "16", "--rollout-len", "8", "--minibatch", "64",
-                                  "--epochs", "1", "--eval-episodes", "4", "--no-progress", "--run-dir", str(d),
-                                  "--total-steps", "0"]))
-    return str(d / "checkpoint.pt")
+    def build(d):
+        train.train(train.parse_args(["ppo", "--env", "env2", "--num-envs", "16", "--rollout-len", "8", "--minibatch", "64",
+                                      "--epochs", "1", "--eval-episodes", "4", "--no-progress", "--run-dir", str(d),
+                                      "--total-steps", "0"]))
+
+    return str(shared_dir(tmp_path_factory, "ppo", build) / "checkpoint.pt")
 
 
 @pytest.fixture(scope="module")
@@ -27,14 +29,16 @@ def short_run(tmp_path_factory, ppo_checkpoint):
     import contextlib
     import io
 
-    d = tmp_path_factory.mktemp("real_sim")
-    rrd, js = d / "run.rrd", d / "run.json"
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        rc = real_sim.main(["--policy", "heuristic", "ppo", "--checkpoint", ppo_checkpoint, *SHORT,
-                            "--rrd", str(rrd), "--json", str(js), "--workers", "2"])
-    assert rc == 0, out.getvalue()
-    return {"stdout": out.getvalue(), "rrd": rrd, "doc": json.loads(js.read_text())}
+    def build(d):
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            rc = real_sim.main(["--policy", "heuristic", "ppo", "--checkpoint", ppo_checkpoint, *SHORT,
+                                "--rrd", str(d / "run.rrd"), "--json", str(d / "run.json"), "--workers", "2"])
+        assert rc == 0, out.getvalue()
+        (d / "stdout.txt").write_text(out.getvalue())
+
+    d = shared_dir(tmp_path_factory, "real_sim", build)
+    return {"stdout": (d / "stdout.txt").read_text(), "rrd": d / "run.rrd", "doc": json.loads((d / "run.json").read_text())}
 
 
 def test_whole_path_end_to_end(short_run):
