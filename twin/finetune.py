@@ -7,8 +7,8 @@
 
 The policy sees the perceived heightmap and the mask on it, and is rewarded for the volume that comes to rest in
 the bin (normalised by the bin volume, as on the grid). The cell is the main job's by default (eval.real_sim: the
-`real` profile, the plan anchor at 0.49 of the catalogue's cell, the 2x2 opening). Worker i of n plays the twin episodes i, i + n, ... of run
-seed `--twin-seed` (default 1000 + --seed, apart from the main job's seed 0). The run's greedy evaluations
+`real` profile, the plan anchor at 0.49 of the catalogue's cell, the 2x2 opening). Worker i of n plays the twin
+episodes i, i + n, ... of run seed `--twin-seed` (default 1000 + --seed, apart from the main job's seed 0). The run's greedy evaluations
 (--eval-every) are on the grid; judge the result in the twin with
 ``python -m eval.real_sim --policy ppo --checkpoint RUN/checkpoint.pt``. Checkpoints, --resume and --max-wall-s
 are agents.train's.

@@ -108,14 +108,17 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
     train = (f"{sys.executable} -m agents.train ppo --env env1 --num-envs 4 --rollout-len 8 --minibatch 32 --epochs 1 "
              f"--eval-every 0 --ckpt-every 1 --threads 1 --no-progress --backend ray --ray-address 127.0.0.1:6390 "
              f"--run-dir {run}")
+    # the refusals run beside the training runs (they wait on imports and the cluster, not on the CPUs): nothing
+    # answers at 6398 from the start; too many actors while the resumed run holds the cluster's 2 CPUs
     script = textwrap.dedent(f"""\
         set -u
+        ( {train.replace("6390", "6398").replace(str(run), str(tmp_path / "none_run"))} --num-collectors 1 --total-steps 256 > /dev/null 2> {tmp_path}/none.err; echo $? > {tmp_path}/none.rc ) &
         ray start --head --num-cpus 1 --port 6390 --node-ip-address 127.0.0.1 --include-dashboard=false --disable-usage-stats > {tmp_path}/head.log 2>&1 || exit 90
         ray start --address 127.0.0.1:6390 --num-cpus 1 --node-ip-address 127.0.0.1 --disable-usage-stats > {tmp_path}/node.log 2>&1 || exit 91
         {train} --num-collectors 2 --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc
+        ( {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc ) &
         {train} --num-collectors 2 --total-steps 192 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
-        {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc
-        {train.replace("6390", "6398").replace(str(run), str(tmp_path / "none_run"))} --num-collectors 1 --total-steps 256 > /dev/null 2> {tmp_path}/none.err; echo $? > {tmp_path}/none.rc
+        wait
         """)
     r = in_namespace(script)
     assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
@@ -128,11 +131,10 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
     verified = [line.split(",") for line in (run / "logs" / "scalars" / "ray" / "actors_verified.csv").read_text().split()]
     assert [(int(float(s)), float(v)) for s, v in verified] == [(64, 2.0), (128, 2.0), (192, 2.0)]
     ck = torch.load(run / "checkpoint.pt", weights_only=False)
-    assert ck["step"] == 192 and ck["args"]["backend"] == "ray"
+    assert ck["step"] == 192 and ck["args"]["backend"] == "ray"  # and the refused run (to 256) changed nothing
     err = (tmp_path / "many.err").read_text().strip().splitlines()
     assert rc["many"] == 2 and err[-1] == (
         "error: --num-collectors 3 x --collector-cpus 1 needs 3 CPUs; the cluster at 127.0.0.1:6390 has 2 on 2 node(s): "
         "lower them or add nodes")
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 192  # the refused run changed nothing
     err = (tmp_path / "none.err").read_text().strip().splitlines()
     assert rc["none"] == 2 and err[-1].startswith("error: --ray-address 127.0.0.1:6398: nothing answers there")
