@@ -6,7 +6,8 @@
 Sources (each written by the command named in the page): docs/results/bench_train.json (eval.bench_train),
 bench_twin_env.json (eval.bench_twin_env), threshold_<env>-<rules>.json (eval.threshold),
 ablation_<env>-<rules>.json (eval.ablate), learners_<env>-<rules>[-<rotation>].json (eval.learners),
-cap_<env>-<rules>.json (eval.cap --json), plan_<env>-<rules>-<rotation>.json (eval.plan), bench_perception_<name>.json (eval.bench_perception --json),
+cap_<env>-<rules>.json (eval.cap --json), plan_<env>-<rules>-<rotation>.json (eval.plan),
+twin_compare_<name>.json (eval.twin_compare), bench_perception_<name>.json (eval.bench_perception --json),
 real_sim_*.json and real_sweep_*.json (eval.real_sim --json); published_<rules>.json holds a peer's published numbers (with their source),
 set beside ours on the same rule set.
 """
@@ -219,6 +220,12 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += [f"## Planning with the learned agent: {doc['env']}, rules {doc['rules']}, rotation {doc['rotation']}", "",
                 f"`{doc['command']}`", "", plan.markdown(doc)]
+    for f in sorted(results.glob("twin_compare_*.json")):
+        from eval import twin_compare
+
+        doc = _load(f)
+        out += [f"## In the twin against the start agent: {doc['label'] or f.stem}", "", f"`{doc['command']}`", "",
+                twin_compare.markdown(doc)]
     for f in sorted(results.glob("learners_*.json")):
         doc = _load(f)
         rot = f", rotation {doc['rotation']}" if "rotation" in doc else ""

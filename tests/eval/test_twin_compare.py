@@ -1,0 +1,42 @@
+"""eval.twin_compare: seeds against a baseline, episode by episode, on main-job JSONs."""
+import json
+
+import pytest
+
+from eval import twin_compare
+
+CELL = {"boxes": "env2r", "rules": "literal", "seed": 0, "noise": "default", "profile": "real", "anchor_mm": 4.9,
+        "opening": True, "frames": 1, "max_boxes": 30, "lookahead": 0, "buffer": 0}
+
+
+def _doc(path, policy, exec_su, grid_su, **over):
+    doc = {**CELL, **over, "policies": {policy: {"grid_su_episodes": grid_su}}, "agents": {policy: {"checkpoint": f"{policy}.pt"}},
+           "episodes_detail": {policy: [{"episode": e, "exec_su": v / 100} for e, v in enumerate(exec_su)]}}
+    path.write_text(json.dumps(doc))
+    return f"{path}:{policy}"
+
+
+def test_paired_differences_and_losses(tmp_path):
+    base = _doc(tmp_path / "b.json", "h2rl", [40, 50, 60], [45, 50, 70])  # loss 5, 0, 10
+    seeds = [_doc(tmp_path / f"s{i}.json", "ppo", [40 + i, 50 + i, 60 + i], [45, 50, 70]) for i in (1, 2, 3)]
+    doc = twin_compare.compare(base, seeds, "ft")
+    assert doc["base"]["exec_su"] == pytest.approx(50) and doc["base"]["loss"] == pytest.approx(5)
+    assert [s["exec_su"] for s in doc["seeds"]] == pytest.approx([51, 52, 53])
+    d = doc["exec_minus_base"]
+    assert d["value"] == pytest.approx(0.02) and d["ci95"] == pytest.approx([0.01, 0.03])  # seeds +1, +2, +3 points
+    assert doc["loss_minus_base"]["value"] == pytest.approx(-0.02)
+    md = twin_compare.markdown(doc)
+    assert "| baseline | 50.00 | 55.00 | 5.00 |" in md and "51.00, 52.00, 53.00" in md
+
+
+def test_refuses_other_cells_and_episodes(tmp_path, capsys):
+    base = _doc(tmp_path / "b.json", "h2rl", [40, 50], [45, 50])
+    other = _doc(tmp_path / "o.json", "ppo", [40, 50], [45, 50], profile="ideal")
+    short = _doc(tmp_path / "s.json", "ppo", [40], [45])
+    with pytest.raises(twin_compare.CompareError, match="profile"):
+        twin_compare.compare(base, [other, other])
+    with pytest.raises(twin_compare.CompareError, match="episodes"):
+        twin_compare.compare(base, [short, short])
+    assert twin_compare.main(["--base", base, "--seeds", f"{tmp_path}/b.json:nope", base]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "no policy 'nope'" in err and "\n" not in err
