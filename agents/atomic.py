@@ -6,24 +6,25 @@ import os
 from pathlib import Path
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file in the same folder (created if missing) and a rename."""
+def _atomic(path: str | Path, write) -> None:
+    """``write(tmp)`` to a temporary file beside `path` (the folder created if missing), then rename it to `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
+    write(tmp)
     os.replace(tmp, path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file in the same folder (created if missing) and a rename."""
+    _atomic(path, lambda tmp: tmp.write_text(text))
 
 
 def atomic_save(obj, path: str | Path) -> None:
     """``torch.save(obj)`` to `path` through a temporary file in the same folder (created if missing) and a rename."""
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    _atomic(path, lambda tmp: torch.save(obj, tmp))
 
 
 def _plain(v):

@@ -24,7 +24,7 @@ from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
 from twin.episode import FATAL, twin_catalogue
 from twin.episode import episode_sequence as twin_episode_sequence
-from twin.perception import ANCHOR_SHARE
+from twin.perception import plan_anchor_mm
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
@@ -828,10 +828,10 @@ def make_setup(args) -> Setup:
     except BoxSetError as e:
         raise RealSimError(f"--boxes: {e}") from None
     twin_set, index = twin_catalogue(grid_set)
-    anchor = getattr(args, "anchor", 0.0)
-    anchor = ANCHOR_SHARE * grid_set.cell_mm if anchor is None else float(anchor)
-    if not 0 <= anchor < grid_set.cell_mm / 2:
-        raise RealSimError(f"--anchor must be in [0, {grid_set.cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
+    try:
+        anchor = plan_anchor_mm(grid_set.cell_mm, getattr(args, "anchor", 0.0))
+    except ValueError as e:
+        raise RealSimError(f"--anchor {e}") from None
     try:
         noise = load_noise(args.noise)
     except NoiseError as e:

@@ -37,12 +37,13 @@ from agents.atomic import atomic_json
 from agents.ray_backend import RayBackendError
 from agents.cli import Parser, device, on_off, output_dir, output_path, progress, seed
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
-from eval.episodes import (ANCHOR_SHARE, COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
+from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            add_grid_episode, blueprint, build_policy, check_policies, episode_from_dict, episode_job,
                            episode_sequence, format_table, get_ruleset, git_commit, grid_episode, grid_reference,
                            load_partial, main_job_episode, make_setup, resolve_policies, run_episode, summarise,
                            trace_line, twin_catalogue, worker_env)
+from twin.perception import ANCHOR_SHARE
 
 # the command line is this module's own; the rest is eval.episodes', named here for callers of eval.real_sim
 __all__ = ["build_parser", "main", "run", "COLUMNS", "DEFAULT_EPISODES", "DEFAULT_MAX_BOXES", "DEFAULT_POLICIES", "DEFAULT_RRD",

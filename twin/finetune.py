@@ -36,7 +36,7 @@ def env_factory(seed: int, *, box_set: str, workers: int, twin_seed: int, rules:
 
 def main(argv=None) -> int:
     from agents import train
-    from twin.perception import ANCHOR_SHARE
+    from twin.perception import ANCHOR_SHARE, plan_anchor_mm
     from agents.cli import Parser, positive_int
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -73,9 +73,10 @@ def main(argv=None) -> int:
         cell_mm = load_box_set(ours.boxes).cell_mm
     except BoxSetError as e:
         p.error(f"--boxes: {e}")
-    anchor = ANCHOR_SHARE * cell_mm if ours.anchor is None else ours.anchor
-    if not 0 <= anchor < cell_mm / 2:
-        p.error(f"--anchor must be in [0, {cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
+    try:
+        anchor = plan_anchor_mm(cell_mm, ours.anchor)
+    except ValueError as e:
+        p.error(f"--anchor {e}")
     twin_seed = 1000 + args.seed if ours.twin_seed is None else ours.twin_seed
     factory = functools.partial(env_factory, box_set=ours.boxes, workers=ours.workers, twin_seed=twin_seed,
                                 rules="literal" if args.rules == "default" else args.rules, noise=ours.noise,

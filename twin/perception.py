@@ -62,6 +62,15 @@ MAX_DEPTH_M = 20.0  # [m] a median valid depth above this is not metres (a D435i
 ANCHOR_SHARE = 0.49
 
 
+def plan_anchor_mm(cell_mm: float, anchor_mm: float | None = None) -> float:
+    """The plan anchor's reach [mm] for a catalogue of `cell_mm` cells: `anchor_mm`, or ANCHOR_SHARE of a cell when
+    None. ValueError (the message completes "--anchor ...") where it is not in [0, half a cell)."""
+    anchor = ANCHOR_SHARE * cell_mm if anchor_mm is None else float(anchor_mm)
+    if not 0 <= anchor < cell_mm / 2:
+        raise ValueError(f"must be in [0, {cell_mm / 2:g}) mm (under half a cell; 0 = off), got {anchor:g}")
+    return anchor
+
+
 class CalibrationError(ValueError):
     """A calibration file that cannot be used; the message names the problem and the fix."""
 
