@@ -1,9 +1,10 @@
 """The grid's compiled CPU kernel (``agents/grid_mask.cpp``): footprint statistics and the feasibility mask.
 
 It gives the same result as the pure-torch path in ``agents.grid``, entry for entry, and is about 8x faster on
-CPU (``python -m eval.bench_grid`` reports both). It is built with ``torch.utils.cpp_extension`` on first use
-(about 20 s, once per machine; needs a C++ compiler and ninja) and cached in ``$BOXTWIN_CACHE`` (default
-``~/.cache/boxtwin``). CUDA tensors always take the torch path.
+CPU (``python -m eval.bench_grid`` reports both). It is a plain C-ABI library, compiled on first use with the
+system's C++ compiler (``$CXX``, default ``c++``; about 2 s, once per machine and source) into ``$BOXTWIN_CACHE``
+(default ``~/.cache/boxtwin``) and loaded with ctypes; it needs no torch headers and no build tool. CUDA tensors
+always take the torch path. Work is split over ``torch.get_num_threads()`` OpenMP threads.
 
 Choose with the environment variable ``BOXTWIN_GRID_KERNEL``:
   auto  (default) the kernel on CPU; if it cannot be built, one warning and the torch path
@@ -12,11 +13,14 @@ Choose with the environment variable ``BOXTWIN_GRID_KERNEL``:
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import platform
+import shlex
+import subprocess
 import sys
-import time
+import tempfile
 import threading
 from pathlib import Path
 
@@ -24,6 +28,9 @@ import torch
 
 MODES = ("auto", "cpp", "torch")
 SOURCE = Path(__file__).with_name("grid_mask.cpp")
+FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
+DTYPES = {torch.uint8: 0, torch.int8: 1, torch.int16: 2, torch.int32: 3, torch.int64: 4}  # grid_mask.cpp's codes
+BUILD_TIMEOUT_S = 300
 
 _lock = threading.Lock()
 _ext = None
@@ -41,11 +48,13 @@ def mode() -> str:
     return m
 
 
-def _cpu_tag() -> str:
-    """Key of one build: the source (its bytes and where it lives: torch rebuilds when the path in its build file
-    changes, so two checkouts sharing one folder would rebuild over each other), the CPU's feature flags (the build
-    uses -march=native), and the Python environment, so a cache shared by machines, venvs or checkouts never
-    loads, or rebuilds over, another's library."""
+def compiler() -> list[str]:
+    return shlex.split(os.environ.get("CXX", "").strip() or "c++")
+
+
+def _build_key() -> str:
+    """Key of one build: the source, the compiler and flags, and the CPU's feature flags (the build uses
+    -march=native), so a cache shared by machines never loads another's library."""
     flags = ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -54,42 +63,52 @@ def _cpu_tag() -> str:
                 break
     except OSError:
         pass
-    key = "|".join([SOURCE.read_bytes().hex(), str(SOURCE.resolve()), flags, platform.machine(), torch.__version__, torch.__file__,
-                    sys.version, sys.prefix])
+    key = "|".join([SOURCE.read_bytes().hex(), " ".join(compiler()), " ".join(FLAGS), flags, platform.machine()])
     return hashlib.sha1(key.encode()).hexdigest()[:12]
 
 
-STALE_LOCK_S = 600  # a build takes ~20 s; a lock this old belongs to a build that was killed
-
-
-def build_dir() -> Path:
+def library_path() -> Path:
     root = Path(os.environ.get("BOXTWIN_CACHE", Path.home() / ".cache" / "boxtwin"))
-    return root / "ext" / f"grid_mask_{_cpu_tag()}"
+    return root / "ext" / f"grid_mask_{_build_key()}.so"
+
+
+def _compile(so: Path) -> None:
+    """Compile to a temporary file beside `so` and rename it into place, so concurrent builders never load half a
+    library and a killed build leaves nothing that a later load would trust."""
+    so.parent.mkdir(parents=True, exist_ok=True)
+    print(f"boxtwin: compiling the grid's CPU kernel once (~2 s) into {so}", file=sys.stderr, flush=True)
+    fd, tmp = tempfile.mkstemp(dir=so.parent, prefix=so.stem + ".", suffix=".tmp.so")
+    os.close(fd)
+    try:
+        try:
+            r = subprocess.run([*compiler(), *FLAGS, str(SOURCE), "-o", tmp], capture_output=True, text=True,
+                               timeout=BUILD_TIMEOUT_S)
+        except FileNotFoundError:
+            raise GridKernelError(f"no C++ compiler {compiler()[0]!r} on PATH (set CXX)") from None
+        if r.returncode != 0:
+            last = (r.stderr.strip().splitlines() or ["no message"])[-1]
+            raise GridKernelError(f"{' '.join(compiler())} exited {r.returncode}: {last}")
+        os.replace(tmp, so)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def _load():
-    from torch.utils.cpp_extension import load
-
-    d = build_dir()
-    name = d.name
-    if not (d / f"{name}.so").is_file():
-        print(f"boxtwin: building the grid's CPU kernel once (~20 s) in {d}", file=sys.stderr, flush=True)
-    d.mkdir(parents=True, exist_ok=True)
-    lock = d / "lock"  # torch's build lock; a build killed midway leaves it, and every later load would wait forever
-    try:
-        if time.time() - lock.stat().st_mtime > STALE_LOCK_S:
-            print(f"boxtwin: removing a stale build lock ({lock}, left by a killed build)", file=sys.stderr, flush=True)
-            lock.unlink(missing_ok=True)
-    except FileNotFoundError:
-        pass
-    return load(
-        name, [str(SOURCE)], build_directory=str(d), verbose=False,
-        extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
-    )
+    so = library_path()
+    if not so.is_file():
+        _compile(so)
+    lib = ctypes.CDLL(str(so))
+    i64, vp = ctypes.c_int64, ctypes.c_void_p
+    lib.boxtwin_footprint_mask.argtypes = [ctypes.c_int, vp, vp, i64, i64, i64, i64, ctypes.c_double, vp, vp, vp, vp,
+                                           ctypes.c_int]
+    lib.boxtwin_footprint_mask.restype = ctypes.c_int
+    lib.boxtwin_place.argtypes = [vp, vp, vp, vp, vp, i64, i64, i64, ctypes.c_int]
+    lib.boxtwin_place.restype = None
+    return lib
 
 
 def get():
-    """The loaded extension, or None where the torch path is to be used."""
+    """The loaded library, or None where the torch path is to be used."""
     global _ext, _failed
     m = mode()
     if m == "torch":
@@ -100,14 +119,14 @@ def get():
         if _ext is None and _failed is None:
             try:
                 _ext = _load()
-            except Exception as e:  # no compiler, no ninja, unwritable cache ...
+            except Exception as e:  # no compiler, unwritable cache, a library that does not load ...
                 _failed = f"{type(e).__name__}: {str(e).strip().splitlines()[-1] if str(e).strip() else ''}"
                 if m == "auto":
                     print(f"boxtwin: grid kernel unavailable ({_failed}); using the torch path "
                           f"(set BOXTWIN_GRID_KERNEL=torch to silence)", file=sys.stderr, flush=True)
     if _ext is None and m == "cpp":
         raise GridKernelError(f"BOXTWIN_GRID_KERNEL=cpp but the kernel did not build ({_failed}); "
-                              f"install a C++ compiler and ninja, or use BOXTWIN_GRID_KERNEL=torch")
+                              f"install a C++ compiler (or set CXX), or use BOXTWIN_GRID_KERNEL=torch")
     return _ext
 
 
@@ -123,14 +142,51 @@ def _need():
     return ext
 
 
+def _threads(n: int, grain: int) -> int:
+    return max(1, min(torch.get_num_threads(), -(-n // grain)))
+
+
+def _cpu(t: torch.Tensor, what: str) -> None:
+    if t.device.type != "cpu":
+        raise GridKernelError(f"{what}: the kernel takes CPU tensors, got {t.device}")
+
+
 def footprint_mask(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int, support: float):
     """Kernel pass, CPU tensors only: (z int8 [B, 2, W, L] with 127 outside the bin, count int16, mask bool,
-    any bool [B])."""
-    return _need().footprint_mask(heightmaps, boxes.to(torch.int64), int(bin_height), float(support))
+    any bool [B]). heightmaps: integer [B, W, L] in [0, 126]; boxes: int [B, 3] (w, l, d)."""
+    lib = _need()
+    _cpu(heightmaps, "heightmaps")
+    if heightmaps.dim() != 3 or heightmaps.dtype not in DTYPES:
+        raise GridKernelError(f"heightmaps: integer tensor [B, W, L], got {heightmaps.dtype} {tuple(heightmaps.shape)}")
+    B, W, L = heightmaps.shape
+    bx = boxes.to(torch.int64).contiguous()
+    if bx.shape != (B, 3):
+        raise GridKernelError(f"boxes: [B, 3] with B = {B}, got {tuple(boxes.shape)}")
+    hm = heightmaps.contiguous()
+    z = torch.empty((B, 2, W, L), dtype=torch.int8)
+    count = torch.empty((B, 2, W, L), dtype=torch.int16)
+    mask = torch.empty((B, 2, W, L), dtype=torch.bool)
+    anyf = torch.empty((B,), dtype=torch.bool)
+    rc = lib.boxtwin_footprint_mask(DTYPES[hm.dtype], hm.data_ptr(), bx.data_ptr(), B, W, L, int(bin_height),
+                                    float(support), z.data_ptr(), count.data_ptr(), mask.data_ptr(), anyf.data_ptr(),
+                                    _threads(B, 16))
+    if rc != 0:
+        raise GridKernelError(f"heightmaps: dtype {hm.dtype} unknown to the kernel")
+    return z, count, mask, anyf
 
 
 def place_(heightmaps: torch.Tensor, boxes: torch.Tensor, actions: torch.Tensor, top: torch.Tensor,
            feasible: torch.Tensor) -> None:
     """In place: heightmaps[b] = top[b] over the footprint of boxes[b] at actions[b] = (r, x, y), where feasible[b].
     heightmaps: contiguous int64 CPU [B, W, L]."""
-    _need().place_(heightmaps, boxes, actions, top, feasible)
+    lib = _need()
+    _cpu(heightmaps, "heightmaps")
+    if heightmaps.dtype != torch.int64 or heightmaps.dim() != 3 or not heightmaps.is_contiguous():
+        raise GridKernelError("heightmaps: contiguous int64 CPU tensor [B, W, L]")
+    B, W, L = heightmaps.shape
+    bx, ac = boxes.to(torch.int64).contiguous(), actions.to(torch.int64).contiguous()
+    tp, fe = top.to(torch.int64).contiguous(), feasible.to(torch.bool).contiguous()
+    if bx.shape != (B, 3) or ac.shape != (B, 3) or tp.numel() != B or fe.numel() != B:
+        raise GridKernelError("place_: one box, action, top and flag per env")
+    lib.boxtwin_place(heightmaps.data_ptr(), bx.data_ptr(), ac.data_ptr(), tp.data_ptr(), fe.data_ptr(), B, W, L,
+                      _threads(B, 256))

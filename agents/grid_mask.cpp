@@ -2,8 +2,8 @@
 // Same result as the pure-torch path, entry for entry (tests/agents/test_grid_kernel.py); about 8x faster on CPU.
 // Separable sliding (max, count-at-max) with doubling tables; the sliding axis is always the slow one, so every
 // merge is one long contiguous loop that the compiler vectorises.
-#include <torch/extension.h>
-#include <ATen/Parallel.h>
+// Plain C ABI (no torch headers), loaded with ctypes by agents/grid_kernel.py, which allocates the outputs and checks
+// shapes and dtypes; envs are split over `threads` OpenMP threads.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -61,10 +61,12 @@ void slide_slow(const int16_t* m0, const int16_t* c0, int rows, int cols, int s,
 
 template <typename T>
 void footprint_mask_impl(const T* hp, const int64_t* bp, int64_t B, int64_t W, int64_t L, int64_t H, double support,
-                         int8_t* zp, int16_t* cp, bool* mp, bool* ap) {
-  at::parallel_for(0, B, 16, [&](int64_t b0, int64_t b1) {
+                         int8_t* zp, int16_t* cp, uint8_t* mp, uint8_t* ap, int threads) {
+#pragma omp parallel num_threads(threads) if (threads > 1)
+  {
     std::vector<int16_t> hT(W * L), ones(W * L, 1), rm(W * L), rc(W * L), tm(W * L), tc(W * L), om(W * L), oc(W * L), sm, sc;
-    for (int64_t b = b0; b < b1; ++b) {
+#pragma omp for schedule(static)
+    for (int64_t b = 0; b < B; ++b) {
       const T* h = hp + b * W * L;
       for (int x = 0; x < W; ++x)
         for (int y = 0; y < L; ++y) hT[y * W + x] = (int16_t)h[x * L + y];  // [L][W]: y is the slow axis
@@ -101,56 +103,41 @@ void footprint_mask_impl(const T* hp, const int64_t* bp, int64_t B, int64_t W, i
       }
       ap[b] = any;
     }
-  });
+  }
 }
 
-// heightmaps integer [B, W, L] in [0, 126]; boxes int64 [B, 3] (w, l, d).
-// Returns z int8 [B, 2, W, L] (PAD where the footprint leaves the bin), count int16 (0 there), mask bool,
-// and any bool [B] (some placement is feasible).
-std::vector<torch::Tensor> footprint_mask(torch::Tensor heightmaps, torch::Tensor boxes, int64_t H, double support) {
-  TORCH_CHECK(heightmaps.dim() == 3 && !heightmaps.is_floating_point() && heightmaps.device().is_cpu(),
-              "heightmaps: integer CPU tensor [B, W, L]");
-  TORCH_CHECK(boxes.dtype() == torch::kInt64 && boxes.dim() == 2 && boxes.size(1) == 3 && boxes.size(0) == heightmaps.size(0),
-              "boxes: int64 [B, 3]");
-  auto hm = heightmaps.contiguous();
-  auto bx = boxes.contiguous();
-  const int64_t B = hm.size(0), W = hm.size(1), L = hm.size(2);
-  auto z = torch::empty({B, 2, W, L}, torch::kInt8);
-  auto cnt = torch::empty({B, 2, W, L}, torch::kInt16);
-  auto mask = torch::empty({B, 2, W, L}, torch::kBool);
-  auto any = torch::empty({B}, torch::kBool);
-  AT_DISPATCH_INTEGRAL_TYPES(hm.scalar_type(), "footprint_mask", [&] {
-    footprint_mask_impl<scalar_t>(hm.data_ptr<scalar_t>(), bx.data_ptr<int64_t>(), B, W, L, H, support, z.data_ptr<int8_t>(),
-                                  cnt.data_ptr<int16_t>(), mask.data_ptr<bool>(), any.data_ptr<bool>());
-  });
-  return {z, cnt, mask, any};
+extern "C" {
+
+// heightmaps [B, W, L] in [0, 126], of the integer type `dtype` (0 uint8, 1 int8, 2 int16, 3 int32, 4 int64);
+// boxes int64 [B, 3] (w, l, d); all contiguous. Writes z int8 [B, 2, W, L] (PAD where the footprint leaves the
+// bin), count int16 (0 there), mask bool, and any bool [B] (some placement is feasible). Returns 0, or -1 for an
+// unknown dtype.
+int boxtwin_footprint_mask(int dtype, const void* heightmaps, const int64_t* boxes, int64_t B, int64_t W, int64_t L,
+                           int64_t H, double support, int8_t* z, int16_t* count, uint8_t* mask, uint8_t* any,
+                           int threads) {
+  switch (dtype) {
+    case 0: footprint_mask_impl((const uint8_t*)heightmaps, boxes, B, W, L, H, support, z, count, mask, any, threads); return 0;
+    case 1: footprint_mask_impl((const int8_t*)heightmaps, boxes, B, W, L, H, support, z, count, mask, any, threads); return 0;
+    case 2: footprint_mask_impl((const int16_t*)heightmaps, boxes, B, W, L, H, support, z, count, mask, any, threads); return 0;
+    case 3: footprint_mask_impl((const int32_t*)heightmaps, boxes, B, W, L, H, support, z, count, mask, any, threads); return 0;
+    case 4: footprint_mask_impl((const int64_t*)heightmaps, boxes, B, W, L, H, support, z, count, mask, any, threads); return 0;
+    default: return -1;
+  }
 }
 
-// In place: heightmaps[b, x:x+sx, y:y+sy] = top[b] where feasible[b]; actions int64 [B, 3] (r, x, y), in range.
-void place_(torch::Tensor heightmaps, torch::Tensor boxes, torch::Tensor actions, torch::Tensor top, torch::Tensor feasible) {
-  TORCH_CHECK(heightmaps.dtype() == torch::kInt64 && heightmaps.dim() == 3 && heightmaps.is_contiguous() && heightmaps.device().is_cpu(),
-              "heightmaps: contiguous int64 CPU tensor [B, W, L]");
-  const int64_t B = heightmaps.size(0), W = heightmaps.size(1), L = heightmaps.size(2);
-  auto bx = boxes.to(torch::kInt64).contiguous(), ac = actions.to(torch::kInt64).contiguous();
-  auto tp = top.to(torch::kInt64).contiguous();
-  auto fe = feasible.to(torch::kBool).contiguous();
-  TORCH_CHECK(bx.size(0) == B && ac.size(0) == B && tp.numel() == B && fe.numel() == B, "one box, action, top and flag per env");
-  int64_t* hp = heightmaps.data_ptr<int64_t>();
-  const int64_t *bp = bx.data_ptr<int64_t>(), *apt = ac.data_ptr<int64_t>(), *tpp = tp.data_ptr<int64_t>();
-  const bool* fp = fe.data_ptr<bool>();
-  at::parallel_for(0, B, 256, [&](int64_t b0, int64_t b1) {
-    for (int64_t b = b0; b < b1; ++b) {
-      if (!fp[b]) continue;
-      const int64_t r = apt[b * 3], x = apt[b * 3 + 1], y = apt[b * 3 + 2];
-      const int64_t sx = r ? bp[b * 3 + 1] : bp[b * 3], sy = r ? bp[b * 3] : bp[b * 3 + 1];
-      const int64_t x1 = std::min<int64_t>(W, x + sx), y1 = std::min<int64_t>(L, y + sy);
-      for (int64_t i = std::max<int64_t>(0, x); i < x1; ++i)
-        for (int64_t j = std::max<int64_t>(0, y); j < y1; ++j) hp[(b * W + i) * L + j] = tpp[b];
-    }
-  });
+// In place: heightmaps[b, x:x+sx, y:y+sy] = top[b] where feasible[b]. heightmaps int64 [B, W, L]; boxes and
+// actions (r, x, y) int64 [B, 3]; top int64 [B]; feasible bool [B]; all contiguous.
+void boxtwin_place(int64_t* hp, const int64_t* bp, const int64_t* apt, const int64_t* tpp, const uint8_t* fp, int64_t B,
+                   int64_t W, int64_t L, int threads) {
+#pragma omp parallel for schedule(static) num_threads(threads) if (threads > 1)
+  for (int64_t b = 0; b < B; ++b) {
+    if (!fp[b]) continue;
+    const int64_t r = apt[b * 3], x = apt[b * 3 + 1], y = apt[b * 3 + 2];
+    const int64_t sx = r ? bp[b * 3 + 1] : bp[b * 3], sy = r ? bp[b * 3] : bp[b * 3 + 1];
+    const int64_t x1 = std::min<int64_t>(W, x + sx), y1 = std::min<int64_t>(L, y + sy);
+    for (int64_t i = std::max<int64_t>(0, x); i < x1; ++i)
+      for (int64_t j = std::max<int64_t>(0, y); j < y1; ++j) hp[(b * W + i) * L + j] = tpp[b];
+  }
 }
 
-PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("footprint_mask", &footprint_mask);
-  m.def("place_", &place_);
-}
+}  // extern "C"

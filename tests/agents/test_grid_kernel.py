@@ -1,4 +1,6 @@
 """The compiled CPU kernel and the pure-torch path give the same footprint statistics and masks."""
+import shutil
+
 import pytest
 import torch
 
@@ -28,8 +30,9 @@ def assert_same(a, b):
 @pytest.fixture(autouse=True)
 def need_kernel(monkeypatch):
     monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "auto")
-    if grid_kernel.get() is None:
-        pytest.skip("the grid kernel could not be built here (no C++ compiler?)")
+    if shutil.which(grid_kernel.compiler()[0]) is None:
+        pytest.skip("no C++ compiler here")
+    assert grid_kernel.get() is not None, "a compiler is on PATH but the grid kernel did not build"
 
 
 @pytest.mark.parametrize("env", ["env1", "env2", "env2r"])
@@ -65,3 +68,40 @@ def test_unknown_mode_names_the_choices(monkeypatch):
     monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "fast")
     with pytest.raises(grid_kernel.GridKernelError, match="auto, cpp, torch"):
         grid_kernel.mode()
+
+
+def test_build_in_a_fresh_cache_and_a_missing_compiler(tmp_path, monkeypatch, capsys):
+    def fresh():  # forget the loaded library, as a new process would
+        monkeypatch.setattr(grid_kernel, "_ext", None)
+        monkeypatch.setattr(grid_kernel, "_failed", None)
+
+    monkeypatch.setenv("BOXTWIN_CACHE", str(tmp_path))
+    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "cpp")
+    fresh()
+    assert grid_kernel.get() is not None
+    so = grid_kernel.library_path()
+    assert so.is_file() and so.parent == tmp_path / "ext"
+    assert "compiling the grid's CPU kernel" in capsys.readouterr().err
+    assert [p.name for p in (tmp_path / "ext").iterdir()] == [so.name]  # built beside, renamed into place
+    fresh()
+    assert grid_kernel.get() is not None and "compiling" not in capsys.readouterr().err  # cached
+    monkeypatch.setenv("CXX", "no-such-compiler-xyz")
+    fresh()
+    with pytest.raises(grid_kernel.GridKernelError, match="no C\\+\\+ compiler 'no-such-compiler-xyz'"):
+        grid_kernel.get()
+    monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "auto")
+    fresh()
+    assert grid_kernel.get() is None and "using the torch path" in capsys.readouterr().err  # one warning
+    assert grid_kernel.active() == "torch"
+
+
+def test_rejects_what_it_cannot_take():
+    h = torch.zeros(2, 4, 5, dtype=torch.int64)
+    with pytest.raises(grid_kernel.GridKernelError, match="integer tensor"):
+        grid_kernel.footprint_mask(h.float(), torch.ones(2, 3, dtype=torch.int64), 10, 0.9)
+    with pytest.raises(grid_kernel.GridKernelError, match=r"boxes: \[B, 3\] with B = 2"):
+        grid_kernel.footprint_mask(h, torch.ones(3, 3, dtype=torch.int64), 10, 0.9)
+    for dt in (torch.uint8, torch.int8, torch.int16, torch.int32):  # every integer type gives the int64 answer
+        ref = grid_kernel.footprint_mask(h + 3, torch.tensor([[2, 3, 1], [5, 4, 2]]), 10, 0.9)
+        got = grid_kernel.footprint_mask((h + 3).to(dt), torch.tensor([[2, 3, 1], [5, 4, 2]]), 10, 0.9)
+        assert all(torch.equal(a, b) for a, b in zip(ref, got))
