@@ -96,9 +96,21 @@ def evaluate_run(run: Path, env: str, rules: str, episodes: int, seed: int) -> d
     return {"step": ck["step"], "wall_s": ck["wall_s"], "su": r.su, "compactness": r.compactness}
 
 
-def table(doc: dict) -> str:
+def summarise(doc: dict) -> dict:
+    """Per row: the volume and compactness intervals across seeds (agents.stats.seed_interval), as stored in the JSON
+    under ``summary`` so that the report reads them instead of resampling."""
     from agents.stats import seed_interval
 
+    return {"rows": {name: {m: seed_interval([r[m] for r in row["runs"].values()]).as_dict() for m in ("su", "compactness")}
+                     for name, row in doc["rows"].items()}}
+
+
+def _fmt(iv: dict) -> str:
+    return f"{100 * iv['value']:.2f} [{100 * iv['ci95'][0]:.2f}, {100 * iv['ci95'][1]:.2f}]"
+
+
+def table(doc: dict) -> str:
+    summary = doc.get("summary") or summarise(doc)
     lines = [f"{doc['env']}, rules {doc['rules']}, {doc['algo']}, {doc['steps']:,} steps" +
              (f" ({doc['label']})" if doc.get("label") else "") + ", seeds "
              f"{', '.join(map(str, doc['seeds']))}; greedy, env mask, {doc['eval_episodes']} episodes of seed "
@@ -107,12 +119,11 @@ def table(doc: dict) -> str:
              "|---|---|---:|---:|---|---:|"]
     for name, row in doc["rows"].items():
         runs = row["runs"]
-        vol = seed_interval([r["su"] for r in runs.values()])
-        cpt = seed_interval([r["compactness"] for r in runs.values()])
+        iv = summary["rows"][name]
         per = ", ".join(f"{100 * sum(r['su']) / len(r['su']):.2f}" + ("" if r["step"] >= doc["steps"] else f" ({r['step']:,} steps)")
                         for r in runs.values())
         wall = sum(r["wall_s"] for r in runs.values()) / len(runs)
-        lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {vol.fmt()} | {cpt.fmt()} | {per} | {wall:.0f} s |")
+        lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {_fmt(iv['su'])} | {_fmt(iv['compactness'])} | {per} | {wall:.0f} s |")
     return "\n".join(lines) + "\n"
 
 
@@ -176,6 +187,7 @@ def main(argv=None) -> int:
     for name, flags in rows:
         doc["rows"][name] = {"flags": flags, "runs": {
             str(s): evaluate_run(out / name / f"s{s}", a.env, a.rules, a.eval_episodes, a.eval_seed) for s in a.seeds}}
+    doc["summary"] = summarise(doc)
     md = table(doc)
     atomic_json(doc, out / "ablation.json")
     atomic_write_text(out / "ablation.md", md)

@@ -79,7 +79,7 @@ def _peer_table(pub: dict, docs: dict) -> str:
     from eval import learners
 
     rots = [r for r in ("off", "on") if r in docs]
-    sums = {r: learners.summarise(docs[r]) for r in rots}
+    sums = {r: docs[r].get("summary") or learners.summarise(docs[r]) for r in rots}  # eval.learners stores it
     first = docs[rots[0]]
     pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
 

@@ -36,6 +36,10 @@ def test_a_row_continues_each_seeds_own_checkpoint(tmp_path):
     assert ablate.main([*base, "--steps", "256", "--row", row, "--label", "continued", "--out", str(tmp_path / "b")]) == 0
     doc = json.loads((tmp_path / "b" / "ablation.json").read_text())
     assert doc["label"] == "continued" and "(continued)" in ablate.table(doc)
+    su = doc["rows"]["cont"]["runs"]["2"]["su"]
+    iv = doc["summary"]["rows"]["cont"]["su"]  # stored with the rows, read by the report instead of resampling
+    assert iv == ablate.summarise(doc)["rows"]["cont"]["su"] and iv["value"] == pytest.approx(sum(su) / len(su))
+    assert ablate.table(doc) == ablate.table({k: v for k, v in doc.items() if k != "summary"})
     ck = load_checkpoint(tmp_path / "b" / "cont" / "s2" / "checkpoint.pt")
     assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith("a/s2/checkpoint.pt")
 
