@@ -182,7 +182,7 @@ def main(argv=None) -> int:
     except RuntimeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    doc = {"env": a.env, "rules": a.rules, "algo": a.algo, "steps": a.steps, "seeds": a.seeds,
+    doc = {"env": a.env, "rules": a.rules, "algo": a.algo, "teacher": a.teacher or None, "steps": a.steps, "seeds": a.seeds,
            "eval_episodes": a.eval_episodes, "eval_seed": a.eval_seed, "label": a.label, "out": a.out, "rows": {}}
     for name, flags in rows:
         doc["rows"][name] = {"flags": flags, "runs": {

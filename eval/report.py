@@ -210,7 +210,8 @@ def render(results: Path = RESULTS) -> str:
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())
         label = f" --label '{doc['label']}'" if doc.get("label") else ""
         out += [f"## Ablation: {doc['env']}, rules {doc['rules']}" + (f", {doc['label']}" if doc.get("label") else ""), "",
-                f"`python -m eval.ablate --env {doc['env']} --rules {doc['rules']} --algo {doc['algo']} --steps {doc['steps']} "
+                f"`python -m eval.ablate --env {doc['env']} --rules {doc['rules']} --algo {doc['algo']}"
+                + (f" --teacher '{doc['teacher']}'" if doc.get("teacher") else "") + f" --steps {doc['steps']} "
                 f"--seeds {' '.join(map(str, doc['seeds']))} {rows}{label} "
                 f"--out {doc.get('out') or 'runs/ablation/' + doc['env'] + '-' + doc['rules']}`", "",
                 ablate.table(doc)]
