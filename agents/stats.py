@@ -49,7 +49,13 @@ class Interval:
                 "seeds": self.seeds, "episodes_per_seed": self.episodes}
 
     def fmt(self, scale: float = 100.0, digits: int = 2) -> str:
-        return f"{self.value * scale:.{digits}f} [{self.low * scale:.{digits}f}, {self.high * scale:.{digits}f}]"
+        return fmt_interval(self.as_dict(), scale, digits)
+
+
+def fmt_interval(d: dict, scale: float = 100.0, digits: int = 2, unit: str = "") -> str:
+    """An interval as stored (``Interval.as_dict``): "value<unit> [low, high]", scaled (default: to %)."""
+    v, (lo, hi) = d["value"] * scale, d["ci95"]
+    return f"{v:.{digits}f}{unit} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
 
 
 def _stat(x: np.ndarray, statistic: str) -> np.ndarray:

@@ -105,11 +105,9 @@ def summarise(doc: dict) -> dict:
                      for name, row in doc["rows"].items()}}
 
 
-def _fmt(iv: dict) -> str:
-    return f"{100 * iv['value']:.2f} [{100 * iv['ci95'][0]:.2f}, {100 * iv['ci95'][1]:.2f}]"
-
-
 def table(doc: dict) -> str:
+    from agents.stats import fmt_interval
+
     summary = doc.get("summary") or summarise(doc)
     lines = [f"{doc['env']}, rules {doc['rules']}, {doc['algo']}, {doc['steps']:,} steps" +
              (f" ({doc['label']})" if doc.get("label") else "") + ", seeds "
@@ -123,7 +121,7 @@ def table(doc: dict) -> str:
         per = ", ".join(f"{100 * sum(r['su']) / len(r['su']):.2f}" + ("" if r["step"] >= doc["steps"] else f" ({r['step']:,} steps)")
                         for r in runs.values())
         wall = sum(r["wall_s"] for r in runs.values()) / len(runs)
-        lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {_fmt(iv['su'])} | {_fmt(iv['compactness'])} | {per} | {wall:.0f} s |")
+        lines.append(f"| {name} | `{row['flags'] or '(defaults)'}` | {fmt_interval(iv['su'])} | {fmt_interval(iv['compactness'])} | {per} | {wall:.0f} s |")
     return "\n".join(lines) + "\n"
 
 

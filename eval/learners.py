@@ -126,6 +126,8 @@ def summarise(doc: dict, h2rl: str = "H2RL", ppo: str = "PPO") -> dict:
 
 
 def markdown(doc: dict, summary: dict) -> str:
+    from agents.stats import fmt_interval
+
     pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
     n_seeds = {k: len(v) for k, v in doc["learned"].items()}
     rot = f", rotation {doc['rotation']}" if "rotation" in doc else ""
@@ -135,14 +137,13 @@ def markdown(doc: dict, summary: dict) -> str:
              "|---|---:|---:|---:|---:|---:|"]
     for label, seeds in doc["learned"].items():
         r = summary["rows"][label]
-        f = lambda k: f"{pct(r[k]['value'])} [{pct(r[k]['ci95'][0])}, {pct(r[k]['ci95'][1])}]"  # noqa: E731
+        f = lambda k: fmt_interval(r[k])  # noqa: E731
         steps = sorted({s["steps"] for s in seeds})
         lines.append(f"| {label} | {n_seeds[label]} | {f('env/su')} | {f('env/compactness')} | {f('predicted/su')} | "
                      f"{', '.join(f'{x:,}' for x in steps)} |")
     for k in doc.get("buffer", {}):
         r = summary["rows"][f"buffer-{k}"]["env/su"]
-        lines.append(f"| H2RL + buffer-{k} | {len(doc['buffer'][k])} | {pct(r['value'])} [{pct(r['ci95'][0])}, "
-                     f"{pct(r['ci95'][1])}] | | | |")
+        lines.append(f"| H2RL + buffer-{k} | {len(doc['buffer'][k])} | {fmt_interval(r)} | | | |")
     for name in doc["classic"]:
         r = summary["rows"][name]
         lines.append(f"| {name} | | {pct(r['env/su']['value'])} ± {pct(r['env/su']['sem'])} | "
@@ -156,8 +157,7 @@ def markdown(doc: dict, summary: dict) -> str:
                   "at most half of PPO's steps.", ""]
         for metric in ("su", "compactness"):
             a = c[f"a/{metric}"]
-            lines.append(f"- (a), {metric}: H2RL - PPO = {pct(a['value'])} points [{pct(a['ci95'][0])}, "
-                         f"{pct(a['ci95'][1])}]: {a['verdict']}.")
+            lines.append(f"- (a), {metric}: H2RL - PPO = {fmt_interval(a, unit=' points')}: {a['verdict']}.")
         if "b" in c:
             b = c["b"]
             reach = ", ".join("never" if r is None else f"{r:,}" for r in b["h2rl_steps_to_target"])

@@ -40,7 +40,7 @@ def summarise(doc: dict) -> dict:
 def markdown(doc: dict) -> str:
     s = summarise(doc)
     c = doc["planner"]
-    pct = lambda d: f"{100 * d['value']:.2f} [{100 * d['ci95'][0]:.2f}, {100 * d['ci95'][1]:.2f}]"  # noqa: E731
+    from agents.stats import fmt_interval as pct
     rows = []
     for label, v in s.items():
         n = len(doc["runs"][label])

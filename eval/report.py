@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from agents.stats import fmt_interval
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 PAGE = ROOT / "docs" / "learning-results.md"
@@ -88,7 +90,7 @@ def _peer_table(pub: dict, docs: dict) -> str:
         if row is None:
             return "—"
         if "ci95" in row:
-            return f"{pct(row['value'])} [{pct(row['ci95'][0])}, {pct(row['ci95'][1])}]"
+            return fmt_interval(row)
         return f"{pct(row['value'])} ± {pct(row['sem'])}"
 
     lines = [f"{pub['paper']}; their numbers: {pub['source']}. Ours: {first['env']} under `--rules {first['rules']}`, "
@@ -255,17 +257,15 @@ def render(results: Path = RESULTS) -> str:
                     f"![curves](results/{png.name})", ""]
     for f in sorted(results.glob("threshold_*.json")):
         doc = _load(f)
-        pct = lambda d: f"{100 * d['value']:.2f} [{100 * d['ci95'][0]:.2f}, {100 * d['ci95'][1]:.2f}]"  # noqa: E731
         sel = ", ".join(f"{t}: {100 * v:.2f}" for t, v in doc["select_mean_su"].items())
-        rows = "\n".join(f"| {k} | {pct(v)} |" for k, v in doc["report"].items())
+        rows = "\n".join(f"| {k} | {fmt_interval(v)} |" for k, v in doc["report"].items())
         d = doc["chosen_minus_env"]
         out += [f"## Feasibility blocking: {doc['env']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
                 f"Chosen on seed {doc['select_seed']} ({doc['select_episodes']} episodes; mean volume SU % per threshold: {sel}): "
                 f"**{doc['chosen']}**. Reported on seed {doc['seed']}, {doc['episodes']} episodes, volume SU % [95 % CI "
                 f"across {len(doc['runs'])} training seeds]:", "",
                 "| mask | SU % |", "|---|---:|", rows, "",
-                f"Chosen threshold minus the env mask: {100 * d['value']:.2f} points [{100 * d['ci95'][0]:.2f}, "
-                f"{100 * d['ci95'][1]:.2f}].", ""]
+                f"Chosen threshold minus the env mask: {fmt_interval(d, unit=' points')}.", ""]
     for f in sorted(results.glob("published_*.json")):
         pub = _load(f)
         docs = {}

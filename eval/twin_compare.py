@@ -78,7 +78,7 @@ def compare(base: str, seeds: list[str], label: str = "") -> dict:
 
 
 def markdown(doc: dict) -> str:
-    f = lambda d: f"{100 * d['value']:.2f} [{100 * d['ci95'][0]:.2f}, {100 * d['ci95'][1]:.2f}]"  # noqa: E731
+    from agents.stats import fmt_interval as f
     b = doc["base"]
     seeds = ", ".join(f"{s['exec_su']:.2f}" for s in doc["seeds"])
     return "\n".join([
