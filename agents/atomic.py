@@ -6,25 +6,29 @@ import os
 from pathlib import Path
 
 
-def _atomic(path: str | Path, write) -> None:
-    """``write(tmp)`` to a temporary file beside `path` (the folder created if missing), then rename it to `path`."""
+def atomic_write(path: str | Path, write) -> None:
+    """``write(tmp)`` to a temporary file beside `path` (the folder created if missing), then rename it to `path`;
+    where `write` raises, the temporary file is removed and `path` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write `text` to `path` through a temporary file in the same folder (created if missing) and a rename."""
-    _atomic(path, lambda tmp: tmp.write_text(text))
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def atomic_save(obj, path: str | Path) -> None:
     """``torch.save(obj)`` to `path` through a temporary file in the same folder (created if missing) and a rename."""
     import torch
 
-    _atomic(path, lambda tmp: torch.save(obj, tmp))
+    atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 def _plain(v):

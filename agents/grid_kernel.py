@@ -20,7 +20,6 @@ import platform
 import shlex
 import subprocess
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
@@ -73,24 +72,23 @@ def library_path() -> Path:
 
 
 def _compile(so: Path) -> None:
-    """Compile to a temporary file beside `so` and rename it into place, so concurrent builders never load half a
-    library and a killed build leaves nothing that a later load would trust."""
-    so.parent.mkdir(parents=True, exist_ok=True)
+    """Compile to a temporary file beside `so` and rename it into place (agents.atomic.atomic_write), so concurrent
+    builders never load half a library and a failed build leaves nothing that a later load would trust."""
+    from agents.atomic import atomic_write
+
     print(f"boxtwin: compiling the grid's CPU kernel once (~2 s) into {so}", file=sys.stderr, flush=True)
-    fd, tmp = tempfile.mkstemp(dir=so.parent, prefix=so.stem + ".", suffix=".tmp.so")
-    os.close(fd)
-    try:
+
+    def build(tmp: Path) -> None:
         try:
-            r = subprocess.run([*compiler(), *FLAGS, str(SOURCE), "-o", tmp], capture_output=True, text=True,
+            r = subprocess.run([*compiler(), *FLAGS, str(SOURCE), "-o", str(tmp)], capture_output=True, text=True,
                                timeout=BUILD_TIMEOUT_S)
         except FileNotFoundError:
             raise GridKernelError(f"no C++ compiler {compiler()[0]!r} on PATH (set CXX)") from None
         if r.returncode != 0:
             last = (r.stderr.strip().splitlines() or ["no message"])[-1]
             raise GridKernelError(f"{' '.join(compiler())} exited {r.returncode}: {last}")
-        os.replace(tmp, so)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+
+    atomic_write(so, build)
 
 
 def _load():

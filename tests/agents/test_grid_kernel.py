@@ -89,6 +89,7 @@ def test_build_in_a_fresh_cache_and_a_missing_compiler(tmp_path, monkeypatch, ca
     fresh()
     with pytest.raises(grid_kernel.GridKernelError, match="no C\\+\\+ compiler 'no-such-compiler-xyz'"):
         grid_kernel.get()
+    assert [p.name for p in (tmp_path / "ext").iterdir()] == [so.name]  # the failed build left no temporary file
     monkeypatch.setenv("BOXTWIN_GRID_KERNEL", "auto")
     fresh()
     assert grid_kernel.get() is None and "using the torch path" in capsys.readouterr().err  # one warning
