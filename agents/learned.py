@@ -255,6 +255,17 @@ def seed_checkpoints(path: str | Path) -> list[Path]:
     return out
 
 
+SPOT_EPISODES = 32  # the card's per-episode numbers kept for a quick re-check (tests/agents/test_learned.py)
+
+
+def spot_check(res) -> dict:
+    """The first SPOT_EPISODES episodes' SU and compactness of an evaluation (agents.evaluate.evaluate's result):
+    an episode's numbers do not depend on how many episodes run beside it, so these re-check a card in 1/8 of its
+    episodes."""
+    n = min(SPOT_EPISODES, len(res.su))
+    return {"episodes": n, "su": [float(x) for x in res.su[:n]], "compactness": [float(x) for x in res.compactness[:n]]}
+
+
 def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20_000, note: str = "",
            logs: bool = False, seeds: list[str] | None = None) -> dict:
     """Strip a run checkpoint to weights + metadata, measure its SU, write <out> and <out>.json atomically.
@@ -292,6 +303,7 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         agent.mask_mode = "env"
         card.update({"su_mean": m, "su_sem": sem, "compactness_mean": sum(res.compactness) / len(res.compactness),
                      "su_predicted_mask": sum(su_p) / len(su_p), "episodes": episodes, "eval_seed": seed,
+                     "spot_check": spot_check(res),
                      "feasibility": feasibility_quality(agent, ck["env"], min(episodes, 128), seed, rules=rules),
                      "eval_s": round(time.perf_counter() - t0, 1)})
     else:  # teacher: its V(s0) against the noisy heuristic's SU on the same episodes

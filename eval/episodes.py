@@ -908,6 +908,9 @@ def check_policies(args, setup: Setup) -> list[str]:
                            f"{' / '.join(LEARNED_POLICIES)}")
     if args.checkpoint is not None and not any(n in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
+    if args.checkpoint is not None and not Path(args.checkpoint).is_file():  # before any worker starts
+        raise RealSimError(f"--checkpoint {args.checkpoint}: not found; train one with `python -m agents.train` or pass "
+                           f"an existing checkpoint file")
     return names
 
 

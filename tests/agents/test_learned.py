@@ -71,6 +71,8 @@ def test_export_writes_small_checkpoint_and_card(tmp_path):
     agent = learned.load_agent("env1", "h2rl", checkpoint=tmp_path / "env1_student.pt")
     su = learned.evaluate_su(agent, "env1", 8, seed=1)
     assert abs(sum(su) / 8 - card["su_mean"]) < 1e-9
+    assert card["spot_check"]["episodes"] == 8 and card["spot_check"]["su"] == su  # every episode when under 32
+    assert learned.evaluate_su(agent, "env1", 3, seed=1) == su[:3]  # an episode's SU does not depend on the batch
 
 
 def test_export_measures_under_the_runs_rules(tmp_path):
@@ -123,8 +125,9 @@ SHIPPED_CARDS = sorted((Path(__file__).resolve().parents[2] / "agents" / "checkp
 
 @pytest.mark.parametrize("card", SHIPPED_CARDS, ids=lambda p: p.stem)
 def test_each_shipped_agent_reproduces_its_card(card):
-    """The card's numbers from the shipped weights, on its episodes of its eval seed under the rules the run trained
-    on: a learner's SU (and compactness where the card has it), a teacher's mean V(s0)."""
+    """The card's numbers from the shipped weights, on its eval seed under the rules the run trained on: a learner's
+    per-episode SU and compactness on the card's spot-check episodes (all its episodes where it has none), a
+    teacher's mean V(s0)."""
     from agents.boxes import load_box_set
     from agents.engine import PackingBatch
     from agents.evaluate import evaluate
@@ -138,6 +141,13 @@ def test_each_shipped_agent_reproduces_its_card(card):
         b = PackingBatch(bs, c["episodes"], seed=c["eval_seed"], rules=rules)
         b.reset()
         assert agent.value(b.heightmap, b.box).mean().item() == pytest.approx(c["value_s0_mean"], abs=1e-6)
+        return
+    spot = c.get("spot_check")
+    if spot is not None:
+        r = evaluate(agent, bs, spot["episodes"], seed=c["eval_seed"], rules=rules)
+        assert list(r.su) == pytest.approx(spot["su"], abs=1e-9)
+        assert list(r.compactness) == pytest.approx(spot["compactness"], abs=1e-9)
+        assert len(set(spot["su"])) > spot["episodes"] // 2  # episodes that tell one agent from another
         return
     r = evaluate(agent, bs, c["episodes"], seed=c["eval_seed"], rules=rules)
     assert sum(r.su) / len(r.su) == pytest.approx(c["su_mean"], abs=1e-9)

@@ -1,8 +1,6 @@
 """calibration.run end to end (small capture counts): the file it writes, perception reading it, and bad input."""
 import json
 import os
-import subprocess
-import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -13,7 +11,6 @@ from calibration.run import main
 from twin.perception import CalibrationError as FileError
 from twin.perception import load_calibration
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")
@@ -91,12 +88,10 @@ def test_perception_with_the_estimated_calibration_sees_the_exact_heightmap(writ
     assert np.mean(np.abs(per(noisy).heightmap - true_hm) <= 1) >= 0.98
 
 
-def test_bad_arguments_give_one_line_and_exit_2(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "calibration.run", "--out", str(tmp_path / "x.json"), "--views", "5"],
-                       capture_output=True, text=True, cwd=ROOT, env={**os.environ, "MUJOCO_GL": "egl"})
-    assert r.returncode == 2
-    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("calibration.run:")]
-    assert len(lines) == 1 and "--views >= 10" in lines[0]
+def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["--out", str(tmp_path / "x.json"), "--views", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("calibration.run:") and "--views >= 10" in err[0]
     assert not (tmp_path / "x.json").exists()
 
 

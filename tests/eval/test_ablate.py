@@ -4,44 +4,53 @@ import json
 import pytest
 
 from eval import ablate
+from tests.shared import shared_dir
 
 TINY = "--num-envs 16 --rollout-len 8 --minibatch 64 --epochs 1 --eval-every 0"
+BASE = ["--env", "zhao-rs", "--rules", "zhao2021", "--seeds", "1", "--eval-seed", "10000"]
 
 
-def test_a_rotation_off_row_is_evaluated_without_rotation(tmp_path):
+@pytest.fixture(scope="module")
+def off_row(tmp_path_factory):
+    """One rotation-off row, seed 1, 128 steps (trained once, shared by the tests and xdist workers)."""
+    def build(d):
+        assert ablate.main([*BASE, "--steps", "128", "--eval-episodes", "16", "--row", f"off=--rotation off {TINY}",
+                            "--out", str(d)]) == 0
+
+    return shared_dir(tmp_path_factory, "ablate-off", build)
+
+
+def test_a_rotation_off_row_is_evaluated_without_rotation(off_row):
     from agents.boxes import load_box_set
     from agents.learned import LearnedAgent
     from agents.policy import evaluate, get_ruleset
     from agents.checkpoint import load_checkpoint
 
-    assert ablate.main(["--env", "zhao-rs", "--rules", "zhao2021", "--steps", "128", "--seeds", "1", "--eval-episodes", "16",
-                        "--eval-seed", "10000", "--row", f"off=--rotation off {TINY}", "--out", str(tmp_path)]) == 0
-    doc = json.loads((tmp_path / "ablation.json").read_text())
+    doc = json.loads((off_row / "ablation.json").read_text())
     run = doc["rows"]["off"]["runs"]["1"]
     assert run["step"] == 128
-    agent = LearnedAgent(load_checkpoint(tmp_path / "off" / "s1" / "checkpoint.pt"))
+    agent = LearnedAgent(load_checkpoint(off_row / "off" / "s1" / "checkpoint.pt"))
     bs = load_box_set("zhao-rs")
     off = evaluate(agent, bs, 16, seed=10000, rules=get_ruleset("zhao2021", rotation=False).rules)
     on = evaluate(agent, bs, 16, seed=10000, rules=get_ruleset("zhao2021", rotation=True).rules)
     assert run["su"] == pytest.approx(list(off.su)) and list(on.su) != pytest.approx(list(off.su))
 
 
-def test_a_row_continues_each_seeds_own_checkpoint(tmp_path):
+def test_a_row_continues_each_seeds_own_checkpoint(off_row, tmp_path):
     """{seed} in a row's flags: the seed's run continues from that seed's checkpoint (--init-continue)."""
     from agents.checkpoint import load_checkpoint
 
-    base = ["--env", "zhao-rs", "--rules", "zhao2021", "--seeds", "2", "--eval-episodes", "4"]
-    assert ablate.main([*base, "--steps", "128", "--row", f"a={TINY}", "--out", str(tmp_path / "a")]) == 0
-    row = f"cont=--init {tmp_path}/a/a/s{{seed}}/checkpoint.pt --init-continue {TINY}"
-    assert ablate.main([*base, "--steps", "256", "--row", row, "--label", "continued", "--out", str(tmp_path / "b")]) == 0
+    row = f"cont=--init {off_row}/off/s{{seed}}/checkpoint.pt --init-continue --rotation off {TINY}"
+    assert ablate.main([*BASE, "--steps", "256", "--eval-episodes", "4", "--row", row, "--label", "continued",
+                        "--out", str(tmp_path / "b")]) == 0
     doc = json.loads((tmp_path / "b" / "ablation.json").read_text())
     assert doc["label"] == "continued" and "(continued)" in ablate.table(doc)
-    su = doc["rows"]["cont"]["runs"]["2"]["su"]
+    su = doc["rows"]["cont"]["runs"]["1"]["su"]
     iv = doc["summary"]["rows"]["cont"]["su"]  # stored with the rows, read by the report instead of resampling
     assert iv == ablate.summarise(doc)["rows"]["cont"]["su"] and iv["value"] == pytest.approx(sum(su) / len(su))
     assert ablate.table(doc) == ablate.table({k: v for k, v in doc.items() if k != "summary"})
-    ck = load_checkpoint(tmp_path / "b" / "cont" / "s2" / "checkpoint.pt")
-    assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith("a/s2/checkpoint.pt")
+    ck = load_checkpoint(tmp_path / "b" / "cont" / "s1" / "checkpoint.pt")
+    assert ck["step"] == 256 and ck["lr_start_step"] == 128 and ck["args"]["init"].endswith("off/s1/checkpoint.pt")
 
 
 def test_a_continuation_row_resumes_without_its_init_flags(tmp_path):

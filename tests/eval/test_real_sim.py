@@ -264,7 +264,8 @@ def test_resume_continues_a_partial_json(short_run, ppo_checkpoint, tmp_path):
     del doc["episodes_detail"]["ppo"], doc["policies"]["ppo"]
     js = tmp_path / "partial.json"
     js.write_text(json.dumps(doc))
-    argv = ["--policy", "heuristic", "ppo", "--checkpoint", ppo_checkpoint, *SHORT, "--rrd", "none", "--json", str(js), "--resume"]
+    argv = ["--policy", "heuristic", "ppo", "--checkpoint", ppo_checkpoint, *SHORT, "--workers", "1", "--rrd", "none",
+            "--json", str(js), "--resume"]
     assert real_sim.main(argv) == 0
     again = json.loads(js.read_text())
     strip = lambda p: {k: v for k, v in p.items() if "wall" not in k}
@@ -275,7 +276,7 @@ def test_resume_continues_a_partial_json(short_run, ppo_checkpoint, tmp_path):
 
 def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
     argv = ["--sweep", "noise", "--policy", "heuristic", "--episodes", "1", "--max-boxes", "2", "--seed", "3", "--quiet",
-            "--out-dir", str(tmp_path)]
+            "--workers", "1", "--out-dir", str(tmp_path)]
     assert real_sim.main(argv) == 0
     doc = json.loads((tmp_path / "real_sweep_noise.json").read_text())
     assert [r["point"] for r in doc["rows"]] == ["none", "default", "high"]
