@@ -93,6 +93,11 @@ def _steps_to(curve: list[tuple[int, float]], target: float):
     return next((s for s, v in curve if v >= target), None)
 
 
+def stored_summary(doc: dict) -> dict:
+    """The intervals and claims that eval.learners stored with the rows (resampled here for older files)."""
+    return doc.get("summary") or summarise(doc)
+
+
 def summarise(doc: dict, h2rl: str = "H2RL", ppo: str = "PPO") -> dict:
     """Intervals per row and the two claims (where both labels are present)."""
     from agents.stats import difference_interval, mean_sem, seed_interval

@@ -81,7 +81,7 @@ def _peer_table(pub: dict, docs: dict) -> str:
     from eval import learners
 
     rots = [r for r in ("off", "on") if r in docs]
-    sums = {r: docs[r].get("summary") or learners.summarise(docs[r]) for r in rots}  # eval.learners stores it
+    sums = {r: learners.stored_summary(docs[r]) for r in rots}
     first = docs[rots[0]]
     pct = lambda v: f"{100 * v:.2f}"  # noqa: E731
 
@@ -250,7 +250,7 @@ def render(results: Path = RESULTS) -> str:
                 f"`python -m eval.learners --env {doc['env']} --rules {doc['rules']}{flags} "
                 + " ".join(f"--run {k}={','.join(s['path'] for s in v)}" for k, v in doc["learned"].items())
                 + f" --episodes {doc['episodes']} --seed {doc['seed']} --out {f.relative_to(ROOT)}`", "",
-                learners.markdown(doc, doc.get("summary") or learners.summarise(doc))]  # eval.learners stores it
+                learners.markdown(doc, learners.stored_summary(doc))]
         png = f.with_name(f.name.replace("learners_", "curves_").replace(".json", ".png"))
         if png.is_file():
             out += [f"Training curves (`python -m eval.curves`, mean over seeds, band: range of the seeds): "
