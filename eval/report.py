@@ -111,6 +111,27 @@ def _peer_table(pub: dict, docs: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def cards_table(directory: Path) -> str:
+    """The shipped agents' cards (agents/checkpoints/*.json, written by agents.learned export) as one table."""
+    rows = ["| file | rules | steps | wall s (device, threads) | SU % env mask (volume ± s.e.) | compactness % | "
+            "SU % predicted mask | feasibility head: precision / recall on infeasible |",
+            "|---|---|---:|---:|---:|---:|---:|---|"]
+    for f in sorted(directory.glob("*.json")):
+        c = _load(f)
+        head = (f"| {f.with_suffix('.pt').name} | {c.get('rules', 'default')} | {c['steps']:,} | "
+                f"{c['wall_s']:,.0f} ({c.get('device', 'cpu')}, {c.get('threads')}) | ")
+        if c["kind"] == "teacher":
+            rows.append(head + f"V(s0) {100 * c['value_s0_mean']:.1f} against the noisy heuristic's "
+                               f"{100 * c['noisy_heuristic_su_mean']:.1f} | | | |")
+            continue
+        fq = c.get("feasibility") or {}
+        comp = f"{100 * c['compactness_mean']:.2f}" if "compactness_mean" in c else ""
+        rows.append(head + f"{100 * c['su_mean']:.2f} ± {100 * c['su_sem']:.2f} | {comp} | "
+                           f"{100 * c['su_predicted_mask']:.1f} | "
+                           f"{fq.get('precision_infeasible', float('nan')):.3f} / {fq.get('recall_infeasible', float('nan')):.3f} |")
+    return "\n".join(rows)
+
+
 def render(results: Path = RESULTS) -> str:
     from eval import ablate, bench_train, learners, tables
 
@@ -168,6 +189,13 @@ def render(results: Path = RESULTS) -> str:
                 "(its card's `seeds`), mean across seeds with a 95 % bootstrap interval; a learned cell with mean ± s.e. "
                 "is one agent (no seeds listed). The main job loads the shipped agent (`agents/checkpoints/`).", "",
                 tables.markdown(doc)]
+    from agents.learned import CHECKPOINT_DIR
+
+    if any(CHECKPOINT_DIR.glob("*.json")):
+        out += ["## The shipped agents' cards", "",
+                "`agents/checkpoints/*.json`, written by `python -m agents.learned export` with each checkpoint: greedy, "
+                "256 episodes of seed 20000 under the rules the agent trained on (the command, seeds and notes are in "
+                "each card).", "", cards_table(CHECKPOINT_DIR), ""]
     for f in sorted(results.glob("real_sim_*.json")):
         from eval.episodes import format_table
 
