@@ -21,9 +21,10 @@ import sys
 
 def env_factory(seed: int, *, box_set: str, workers: int, twin_seed: int, rules: str, noise: str, max_boxes: int,
                 profile: str = "ideal", anchor_mm: float = 0.0, opening: bool = False):
-    """ParallelEnv of `workers` placement-level twins (batch [workers]); `seed` (agents.train's env seed, which moves
-    on with the step a resumed run starts from) offsets the episodes so a resumed run does not replay them."""
-    from torchrl.envs import ParallelEnv
+    """ParallelEnv of `workers` placement-level twins (batch [workers]; one worker: a SerialEnv in this process);
+    `seed` (agents.train's env seed, which moves on with the step a resumed run starts from) offsets the episodes so
+    a resumed run does not replay them."""
+    from torchrl.envs import ParallelEnv, SerialEnv
 
     from twin.torchrl_env import TwinPlacementEnv
 
@@ -31,6 +32,8 @@ def env_factory(seed: int, *, box_set: str, workers: int, twin_seed: int, rules:
     make = [functools.partial(TwinPlacementEnv, box_set, seed=twin_seed, rules=rules, noise=noise, max_boxes=max_boxes,
                               profile=profile, anchor_mm=anchor_mm, opening=opening, normalize_reward=True,
                               first_episode=first + i, episode_stride=workers) for i in range(workers)]
+    if workers == 1:
+        return SerialEnv(1, make)
     return ParallelEnv(workers, make, mp_start_method="spawn")
 
 
@@ -42,7 +45,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = Parser(prog="python -m twin.finetune", description=__doc__.split("\n\n")[0])
     p.add_argument("--boxes", default="env2r", help="the twin's box set (the main job's --boxes); --env is the agent's grid")
-    p.add_argument("--workers", type=positive_int, default=2, help="twin worker processes (the batch size)")
+    p.add_argument("--workers", type=positive_int, default=2, help="twin worker processes (the batch size; 1: in this process)")
     p.add_argument("--twin-seed", type=int, default=None, help="run seed of the twin episodes (default 1000 + --seed)")
     p.add_argument("--noise", default="default", help="D435i depth noise: none, default, high or a noise JSON file")
     p.add_argument("--max-boxes", type=positive_int, default=30)

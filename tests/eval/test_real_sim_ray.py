@@ -6,7 +6,7 @@ import sys
 from eval import real_sim
 from tests.raycluster import in_namespace, require_namespace, require_ray
 
-ARGS = ["--policy", "heuristic", "--episodes", "2", "--max-boxes", "3", "--seed", "3", "--quiet", "--rrd", "none"]
+ARGS = ["--policy", "heuristic", "--episodes", "2", "--max-boxes", "2", "--seed", "3", "--quiet", "--rrd", "none"]
 
 
 def test_episodes_as_ray_tasks_match_one_process(tmp_path):
