@@ -13,11 +13,18 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used; the message names the problem and the fix."""
 
 
-def load_checkpoint(path, env: str | None = None) -> dict:
-    """Read a checkpoint written by agents.train; CheckpointError (one line) if it is not usable."""
+def require_file(path) -> Path:
+    """`path` as a Path; CheckpointError (one line) where no file is there. load_checkpoint checks it first, and a
+    command may call it alone to refuse a missing checkpoint before any work."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found: train one with `python -m agents.train` or pass --checkpoint PATH")
+    return path
+
+
+def load_checkpoint(path, env: str | None = None) -> dict:
+    """Read a checkpoint written by agents.train; CheckpointError (one line) if it is not usable."""
+    path = require_file(path)
     try:
         ck = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # torch raises several types for a damaged file

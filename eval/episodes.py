@@ -908,9 +908,13 @@ def check_policies(args, setup: Setup) -> list[str]:
                            f"{' / '.join(LEARNED_POLICIES)}")
     if args.checkpoint is not None and not any(n in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
-    if args.checkpoint is not None and not Path(args.checkpoint).is_file():  # before any worker starts
-        raise RealSimError(f"--checkpoint {args.checkpoint}: not found; train one with `python -m agents.train` or pass "
-                           f"an existing checkpoint file")
+    if args.checkpoint is not None:  # a missing file is refused before any worker starts
+        from agents.checkpoint import CheckpointError, require_file
+
+        try:
+            require_file(args.checkpoint)
+        except CheckpointError as e:
+            raise RealSimError(str(e)) from None
     return names
 
 
