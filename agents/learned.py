@@ -304,8 +304,15 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
         card.update({"su_mean": m, "su_sem": sem, "compactness_mean": sum(res.compactness) / len(res.compactness),
                      "su_predicted_mask": sum(su_p) / len(su_p), "episodes": episodes, "eval_seed": seed,
                      "spot_check": spot_check(res),
-                     "feasibility": feasibility_quality(agent, ck["env"], min(episodes, 128), seed, rules=rules),
-                     "eval_s": round(time.perf_counter() - t0, 1)})
+                     "feasibility": feasibility_quality(agent, ck["env"], min(episodes, 128), seed, rules=rules)})
+        if targs.get("perturb"):  # trained on perceived maps: its SU there too, on the same episodes
+            from agents.perturb import PerceivedPolicy, load_errors
+
+            redraw = targs.get("perturb_redraw", "change")
+            seen = evaluate(PerceivedPolicy(agent, load_errors(targs["perturb"]), rules, seed=seed, redraw=redraw), bs,
+                            episodes, seed=seed, rules=rules)
+            card.update({"perturb": targs["perturb"], "perturb_redraw": redraw, "su_mean_perceived": mean_sem(seen.su)[0]})
+        card["eval_s"] = round(time.perf_counter() - t0, 1)
     else:  # teacher: its V(s0) against the noisy heuristic's SU on the same episodes
         from agents.boxes import load_box_set
         from agents.engine import PackingBatch

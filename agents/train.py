@@ -94,6 +94,8 @@ class Args:
     arch: str = "unet"  # actor layout (agents.nets.ARCHS): unet | lite (faster, learns worse: docs/learning.md)
     actions: str = "all"  # action representation (agents.grid.ACTIONS): all feasible placements | contact: those touching a wall or a taller neighbour along x and y
     features: str = "base"  # input planes of both nets (agents.nets.FEATURES): base | placement
+    perturb: str = ""  # train (and evaluate) on perceived heightmaps drawn from this perception error model (agents.perturb: a name in assets/d435i/perception_errors.json or a model file); "": the exact maps
+    perturb_redraw: str = "change"  # --perturb: change (a cell keeps its drawn error while its true level and class stay) | step (every cell afresh at every step)
     bf16: bool | None = None  # bf16 autocast for the conv trunks (heads stay fp32); default: where the hardware has bf16
     channels_last: bool = True
     threads: int = 0  # torch intra-op threads; 0: one per core
@@ -163,6 +165,19 @@ def parse_args(argv=None) -> Args:
         p.error("--init-continue carries on from an --init checkpoint's steps; add --init PATH or drop the flag")
     if args.backend not in ("direct", "process", "ray"):
         p.error(f"--backend {args.backend}: use direct, process or ray")
+    if args.perturb:
+        from agents.perturb import PerturbError, load_errors
+
+        try:
+            load_errors(args.perturb)
+        except PerturbError as e:
+            p.error(f"--perturb: {e}")
+        if args.actions != "all":
+            p.error(f"--perturb draws perceived maps for --actions all; --actions {args.actions} reads the true map's resting heights")
+    from agents.perturb import REDRAW
+
+    if args.perturb_redraw not in REDRAW:
+        p.error(f"--perturb-redraw {args.perturb_redraw}: choose one of {', '.join(REDRAW)}")
     if args.backend == "ray":
         import importlib.util
 
@@ -250,13 +265,23 @@ def grid_rules(args: Args):
     return GridRules(support=args.support, feasibility=args.feasibility, rotation=args.rotation == "on")
 
 
-def make_env(env: str, rules, num_envs: int, seed: int, device: str = "cpu", actions: str = "all"):
+def make_env(env: str, rules, num_envs: int, seed: int, device: str = "cpu", actions: str = "all", perturb: str = "",
+             redraw: str = "change"):
     """The batched grid env with the normalised reward (an episode's return = its SU); rules: agents.grid.GridRules;
-    actions: the placements the policy chooses from (agents.grid.ACTIONS)."""
+    actions: the placements the policy chooses from (agents.grid.ACTIONS); perturb: a perception error model
+    (agents.perturb.load_errors) whose perceived maps the policy sees instead of the exact ones ("": none), redrawn
+    as `redraw` says (agents.perturb.PerceivedMaps)."""
     from agents.env import PackingEnv
 
-    return PackingEnv(env, batch_size=num_envs, rules=rules, normalize_reward=True, seed=seed, device=device,
+    base = PackingEnv(env, batch_size=num_envs, rules=rules, normalize_reward=True, seed=seed, device=device,
                       actions=actions)
+    if not perturb:
+        return base
+    from torchrl.envs import TransformedEnv
+
+    from agents.perturb import PerceivedMapTransform, load_errors
+
+    return TransformedEnv(base, PerceivedMapTransform(load_errors(perturb), base.H, rules, seed=seed, redraw=redraw))
 
 
 class HeuristicPolicy(nn.Module):
@@ -379,10 +404,11 @@ class EpisodeTracker:
 
 @torch.no_grad()
 def evaluate(actor, args: Args, episodes: int, seed: int) -> float:
-    """Greedy SU over `episodes` fixed-seed episodes (one per env of a batch), env action mask."""
+    """Greedy SU over `episodes` fixed-seed episodes (one per env of a batch), env action mask (with --perturb: the
+    perceived maps and their mask, as in training)."""
     from tensordict.nn import InteractionType, set_interaction_type
 
-    env = make_env(args.env, grid_rules(args), episodes, seed, args.device, args.actions)
+    env = make_env(args.env, grid_rules(args), episodes, seed, args.device, args.actions, args.perturb, args.perturb_redraw)
     td = env.reset()
     ret = torch.zeros(episodes)
     finished = torch.zeros(episodes, dtype=torch.bool)
@@ -559,7 +585,9 @@ def train(args: Args, env_factory=None) -> dict:
 
     # A resumed run re-seeds its envs past the step it reached, so it does not replay episodes.
     env_seed = args.seed + 7919 * state["step"]
-    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device, args.actions) if env_factory is None
+    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device, args.actions, args.perturb,
+                      args.perturb_redraw)
+              if env_factory is None
               else partial(env_factory, env_seed))
     frames_per_batch = args.num_envs * args.rollout_len * args.num_collectors
     ckw = dict(frames_per_batch=frames_per_batch, total_frames=-1, device=args.device,

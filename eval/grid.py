@@ -54,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learned policies: block actions by the env's exact mask or by the feasibility head's prediction")
     p.add_argument("--feas-threshold", type=float, default=0.5,
                    help="--mask predicted: an action is allowed where P(feasible) > this (0 < t < 1)")
+    p.add_argument("--perturb", default=None, metavar="MODEL",
+                   help="decide on perceived maps drawn from this perception error model (agents.perturb: default, high "
+                        "in assets/d435i/perception_errors.json, or a model file); the true map judges the decisions")
+    p.add_argument("--perturb-redraw", default="change", choices=("change", "step"),
+                   help="--perturb: keep a cell's drawn error while its true level and class stay (change) or draw every "
+                        "cell afresh at every decision (step)")
     p.add_argument("--batch", type=int, default=256, help="episodes run in parallel")
     p.add_argument("--device", type=device, default="cpu")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -72,6 +78,10 @@ def run(args) -> dict:
         raise ValueError(f"--feas-threshold must be in (0, 1), got {args.feas_threshold}")
     rs = get_ruleset(args.rules, rotation=args.rotation)
     box_set = load_box_set(args.env)
+    if args.perturb:
+        from agents.perturb import load_errors
+
+        errors = load_errors(args.perturb)
     rules = dataclasses.replace(rs.rules, support=args.support) if args.support is not None else rs.rules
     reading = rs.reading
     if args.scan is not None:
@@ -102,6 +112,10 @@ def run(args) -> dict:
         cfg = PlannerConfig(candidates=args.plan_candidates, samples=args.plan, horizon=args.plan_horizon, seed=args.seed)
         planner = RolloutPlanner(box_set, rules, cfg, agent=policy)
         policy = lambda b: planner(b.heightmap, b.box, b.mask)  # noqa: E731
+    if args.perturb:
+        from agents.perturb import PerceivedPolicy
+
+        policy = PerceivedPolicy(policy, errors, rules, seed=args.seed, redraw=args.perturb_redraw)
     from tqdm import tqdm
 
     with tqdm(total=args.episodes, desc=f"{box_set.name} {args.policy}", unit="ep", file=sys.stderr,
@@ -120,6 +134,8 @@ def run(args) -> dict:
         "lookahead": args.lookahead,
         "plan": {"samples": args.plan, "candidates": args.plan_candidates, "horizon": args.plan_horizon} if args.plan else None,
         "mask": args.mask,
+        "perturb": args.perturb,
+        "perturb_redraw": args.perturb_redraw if args.perturb else None,
         "feas_threshold": args.feas_threshold if args.mask == "predicted" else None,
         "lookahead_score": args.lookahead_score if args.lookahead else None,
         "rules": rs.name,
@@ -152,6 +168,7 @@ def main(argv=None) -> int:
         look += (f" + plan ({out['plan']['samples']} futures x {out['plan']['candidates']} candidates, "
                  f"horizon {out['plan']['horizon']})") if out["plan"] else ""
         look += f", predicted mask (threshold {out['feas_threshold']})" if out["mask"] == "predicted" else ""
+        look += f", perceived maps ({out['perturb']}, redrawn on {out['perturb_redraw']})" if out["perturb"] else ""
         print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, rotation {out['rotation']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "
               f"{out['episodes']} episodes, {out['boxes_mean']:.2f} boxes/episode, seed {out['seed']}, {out['wall_s']:.1f} s")

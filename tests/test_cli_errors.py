@@ -54,6 +54,12 @@ CASES = [
     # names
     ("eval.grid", ["--rules", "nosuch"], "literal, paper, zhao2021"),
     ("eval.grid", ["--rotation", "maybe"], "on or off"),
+    ("eval.grid", ["--perturb", "nosuch"], "unknown perception error model 'nosuch'"),
+    ("agents.train", ["ppo", "--perturb", "nosuch"], "unknown perception error model 'nosuch'"),
+    ("agents.train", ["ppo", "--perturb", "high", "--actions", "contact"], "--actions all"),
+    ("eval.perception_errors", ["--name", "x", "--sweep", "noise"], "eval.real_sim's"),
+    ("eval.perception_errors", ["--name", "x", "--out", "{dir}"], "directory"),
+    ("eval.perception_errors", ["--name", "x", "--episodes", "0"], "--episodes"),
     ("eval.grid", ["--env", "nosuch"], "env1"),
     ("eval.grid", ["--device", "nosuch"], "--device"),
     ("eval.real_sim", ["--device", "nosuch"], "--device"),
