@@ -235,6 +235,35 @@ def render(results: Path = RESULTS) -> str:
                 "perception.", "", "```", sweep_table(doc), "```", ""]
         if doc["sweep"] == "profile":
             out += profile_loss_table(doc)
+    from agents.perturb import CLASSES, DEFAULT_FILE, LEVELS
+
+    if DEFAULT_FILE.is_file():
+        models = json.loads(DEFAULT_FILE.read_text())["models"]
+        out += ["## What perception gets wrong, by class of cell", "",
+                f"`{DEFAULT_FILE.relative_to(DEFAULT_FILE.parents[2])}`, written by `python -m eval.perception_errors` "
+                "(the commands below): every perceived heightmap of main-job episodes against the true one, cells classed "
+                "on the true map (agents.perturb.cell_classes: flat; edge = the rim of a box top; foot = beside a taller "
+                "neighbour; wall = the bin's border row). Share of the class's cells read d levels off, in %.", "",
+                "| model | class | cells | " + " | ".join(f"{lv:+d}" for lv in LEVELS) + " | wrong |",
+                "|---|---|---:|" + "---:|" * (len(LEVELS) + 1)]
+        for name, m in models.items():
+            for c in CLASSES:
+                row = m["classes"][c]
+                out.append(f"| {name} | {c} | {row['cells']} | " + " | ".join(f"{100 * v:.2f}" for v in row["probs"])
+                           + f" | {100 * (1 - row['probs'][LEVELS.index(0)]):.2f} |")
+        out += [""] + [f"- {name}: `{m['source']['command']}` ({m['source']['frames_seen']} frames)" for name, m in models.items()] + [""]
+    for f in sorted(results.glob("arms_*.json")):
+        from eval import arms
+
+        doc = _load(f)
+        sw = doc["sweep"]
+        out += [f"## Arms: {f.stem[len('arms_'):]}", "", f"`{doc['command']}`", "",
+                f"Grid: {doc['episodes']} episodes of seed {doc['seed']} on {doc['boxes']}, with the exact maps and with "
+                "perceived maps drawn from each perception error model (agents.perturb). Twin: the h2rl rows of each "
+                f"member's noise sweep (`{sw['command']}` with its --checkpoint; {sw['episodes']} episodes per point, "
+                f"{sw['frames']} frames fused, profile {sw['profile']}). Executed or grid SU %, mean over seeds and "
+                "episodes [95 % bootstrap interval across seeds]; the `minus` rows are the difference from the first arm.", "",
+                arms.format_table(doc), ""]
     for f in sorted(results.glob("ablation_*.json")):
         doc = _load(f)
         rows = " ".join(f'--row "{k}={v["flags"]}"' for k, v in doc["rows"].items())

@@ -35,10 +35,25 @@ def require_namespace():
     need(ok, "cannot make a network namespace (`unshare --net --pid --fork --mount-proc`)")
 
 
-def in_namespace(script: str, timeout: float = 420) -> subprocess.CompletedProcess:
-    """Run a bash script in a fresh network + PID namespace with only loopback up, from the repository root;
-    every process it starts ends with it."""
+def start_in_namespace(script: str) -> subprocess.Popen:
+    """Start a bash script in a fresh network + PID namespace with only loopback up, from the repository root
+    (text pipes for stdout and stderr); every process it starts ends with it."""
     # Ray >= 2.61 starts clusters with token authentication: every node and driver in the namespace shares one token
     token = secrets.token_hex(16)
-    return subprocess.run([*NAMESPACE, "bash", "-c", f"ip link set lo up\nexport RAY_USAGE_STATS_ENABLED=0\nexport RAY_AUTH_TOKEN={token}\n" + script],
-                          cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return subprocess.Popen([*NAMESPACE, "bash", "-c", f"ip link set lo up\nexport RAY_USAGE_STATS_ENABLED=0\nexport RAY_AUTH_TOKEN={token}\n" + script],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 420) -> subprocess.CompletedProcess:
+    """Wait for a start_in_namespace script; its exit status and output."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def in_namespace(script: str, timeout: float = 420) -> subprocess.CompletedProcess:
+    """start_in_namespace, then wait for it."""
+    return finish(start_in_namespace(script), timeout)

@@ -4,7 +4,7 @@ import json
 import sys
 
 from eval import real_sim
-from tests.raycluster import in_namespace, require_namespace, require_ray
+from tests.raycluster import finish, require_namespace, require_ray, start_in_namespace
 
 ARGS = ["--policy", "heuristic", "--episodes", "2", "--max-boxes", "2", "--seed", "3", "--quiet", "--rrd", "none"]
 
@@ -13,10 +13,11 @@ def test_episodes_as_ray_tasks_match_one_process(tmp_path):
     require_ray()
     require_namespace()
     js = tmp_path / "ray.json"
-    r = in_namespace(f"{sys.executable} -m eval.real_sim {' '.join(ARGS)} --ray-address local --json {js}")
-    assert r.returncode == 0, r.stderr[-2000:]
-    one = tmp_path / "one.json"
+    proc = start_in_namespace(f"{sys.executable} -m eval.real_sim {' '.join(ARGS)} --ray-address local --json {js}")
+    one = tmp_path / "one.json"  # the reference runs here while Ray starts
     assert real_sim.main([*ARGS, "--workers", "1", "--json", str(one)]) == 0
+    r = finish(proc)
+    assert r.returncode == 0, r.stderr[-2000:]
     a, b = json.loads(js.read_text()), json.loads(one.read_text())
     assert a["ray_address"] == "local" and b["ray_address"] is None
     strip = lambda st: {k: v for k, v in st.items() if not k.endswith("wall_s")}  # noqa: E731
