@@ -3,7 +3,8 @@
 A heightmap error model (``HeightmapErrors``) gives, for each class of cell, the probability that perception
 reads it ``d`` levels off (d in -2..2). The class is read from the true map (``cell_classes``):
 
-- ``foot``: a 4-neighbour stands higher (the foot of a box's side, where the camera's view is partly hidden);
+- ``foot``: a 4-neighbour stands higher (beside a box's side, where a carton a few mm over its slot covers part of
+  the cell and stereo shadows hide some of it);
 - ``edge``: not a foot, and a 4-neighbour stands lower (the rim of a box top: a box a few mm off its cell
   moves this line);
 - ``wall``: neither, on the bin's border;
