@@ -127,6 +127,14 @@ class PerceivedMaps:
         self._state = (h, cls, err)
         return (h + err).clamp(0, self.bin_height).to(heightmaps.device)
 
+    def with_mask(self, heightmaps: torch.Tensor, boxes: torch.Tensor, rules,
+                  new_episode: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(perceived maps [B, W, L], the feasibility mask [B, 2, W, L] of boxes [B, 3] on them under `rules`)."""
+        from agents.grid import feasibility_mask
+
+        seen = self(heightmaps, new_episode)
+        return seen, feasibility_mask(seen, boxes, self.bin_height, rules)
+
 
 def load_errors(name: str, path: str | Path | None = None) -> HeightmapErrors:
     """The model `name` of `path` (default: assets/d435i/perception_errors.json); a file path as `name` reads its
@@ -165,18 +173,13 @@ class PerceivedMapTransform(Transform):
 
     def __init__(self, errors: HeightmapErrors, bin_height: int, rules, seed: int = 0, redraw: str = "change"):
         super().__init__(in_keys=["heightmap", "box"], out_keys=["heightmap", "action_mask"])
-        self.maps = PerceivedMaps(errors, bin_height, redraw, seed)
-        self.bin_height, self.rules = int(bin_height), rules
+        self.maps, self.rules = PerceivedMaps(errors, bin_height, redraw, seed), rules
 
     def _perceive(self, td: TensorDictBase, new_episode: torch.Tensor | None) -> TensorDictBase:
-        from agents.grid import feasibility_mask
-
         hm, box = td.get("heightmap"), td.get("box")
-        lead = hm.shape[:-2]
-        seen = self.maps(hm.reshape(-1, *hm.shape[-2:]), new_episode).reshape(hm.shape)
-        mask = feasibility_mask(seen.reshape(-1, *hm.shape[-2:]), box.reshape(-1, 3), self.bin_height, self.rules)
-        td.set("heightmap", seen)
-        td.set("action_mask", mask.reshape(*lead, -1))
+        seen, mask = self.maps.with_mask(hm.reshape(-1, *hm.shape[-2:]), box.reshape(-1, 3), self.rules, new_episode)
+        td.set("heightmap", seen.reshape(hm.shape))
+        td.set("action_mask", mask.reshape(*hm.shape[:-2], -1))
         return td
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -220,15 +223,12 @@ class PerceivedPolicy:
         self._maps, self._episode = None, None
 
     def __call__(self, batch) -> torch.Tensor:
-        from agents.grid import feasibility_mask
-
         if self._maps is None:
             self._maps = PerceivedMaps(self.errors, batch.H, self.redraw, self.seed)
         ep = batch.episode.clone()
         new = None if self._episode is None else ep != self._episode
         self._episode = ep
-        seen = self._maps(batch.heightmap, new)
-        mask = feasibility_mask(seen, batch.box, batch.H, self.rules)
+        seen, mask = self._maps.with_mask(batch.heightmap, batch.box, self.rules, new)
         act = self.policy(_Seen(batch, seen, mask)).clone()
         blind = ~mask.flatten(1).any(1)
         act[blind, 1] = -1

@@ -56,7 +56,13 @@ def sweep_episodes(path: Path, checkpoint: Path) -> tuple[dict[str, list[float]]
     return {r["point"]: list(r["exec_su_episodes"]) for r in doc["rows"] if r["policy"] == "h2rl"}, doc
 
 
-def grid_episodes(checkpoint: Path, boxes: str, episodes: int, seed_: int, perturb: str | None) -> list[float]:
+def _fractions(runs) -> list[list[float]]:
+    """Per-episode SU lists in % as the fractions agents.stats' intervals take."""
+    return [[v / 100 for v in s] for s in runs]
+
+
+def grid_episodes(checkpoint: Path, boxes: str, rules_name: str, episodes: int, seed_: int, perturb: str | None) -> list[float]:
+    """Per-episode SU [%] of the h2rl agent in `checkpoint` on the grid under rule set `rules_name` (the sweeps')."""
     from agents.boxes import load_box_set
     from agents.learned import agent_env, load_agent
     from agents.policy import evaluate
@@ -64,7 +70,7 @@ def grid_episodes(checkpoint: Path, boxes: str, episodes: int, seed_: int, pertu
 
     bs = load_box_set(boxes)
     agent = load_agent(agent_env(bs), "h2rl", checkpoint=str(checkpoint))
-    rules = get_ruleset("literal" if agent.rules == "default" else agent.rules).rules
+    rules = get_ruleset(rules_name).rules
     policy = agent
     if perturb:
         from agents.perturb import PerceivedPolicy, load_errors
@@ -99,22 +105,21 @@ def run(args) -> dict:
                 raise ArmsError(f"{sw} ran other settings ({meta}) than the first sweep ({sweep_meta}); rerun it alike")
             arm["members"].append({"checkpoint": str(ck), "sweep": str(sw)})
             for c in conditions:
-                arm["grid"][c].append(grid_episodes(ck, args.boxes, args.episodes, args.seed, None if c == "exact" else c))
+                arm["grid"][c].append(grid_episodes(ck, args.boxes, meta["rules"], args.episodes, args.seed,
+                                                    None if c == "exact" else c))
             for point, su in per_point.items():
                 arm["twin"].setdefault(point, []).append(su)
             print(f"{name}: {ck} done", file=sys.stderr)
-        arm["grid_ci"] = {c: seed_interval([[v / 100 for v in s] for s in arm["grid"][c]]).as_dict() for c in conditions}
-        arm["twin_ci"] = {p: seed_interval([[v / 100 for v in s] for s in runs]).as_dict() for p, runs in arm["twin"].items()}
+        arm["grid_ci"] = {c: seed_interval(_fractions(arm["grid"][c])).as_dict() for c in conditions}
+        arm["twin_ci"] = {p: seed_interval(_fractions(runs)).as_dict() for p, runs in arm["twin"].items()}
         doc["arms"][name] = arm
     doc["sweep"] = sweep_meta
     first = arms[0][0]
     for name, _ in arms[1:]:
         a, b = doc["arms"][name], doc["arms"][first]
         a["minus_first"] = {
-            "grid": {c: difference_interval([[v / 100 for v in s] for s in a["grid"][c]],
-                                            [[v / 100 for v in s] for s in b["grid"][c]]).as_dict() for c in conditions},
-            "twin": {p: difference_interval([[v / 100 for v in s] for s in a["twin"][p]],
-                                            [[v / 100 for v in s] for s in b["twin"][p]]).as_dict()
+            "grid": {c: difference_interval(_fractions(a["grid"][c]), _fractions(b["grid"][c])).as_dict() for c in conditions},
+            "twin": {p: difference_interval(_fractions(a["twin"][p]), _fractions(b["twin"][p])).as_dict()
                      for p in a["twin"] if p in b["twin"]},
         }
     return doc
