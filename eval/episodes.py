@@ -12,7 +12,7 @@ import json
 import sys
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,7 @@ class Setup:
     frames: int = 1             # depth frames per decision, fused by a per-sub-cell median (Perception.fused_sub_heights)
     profile: object = None      # twin.profile.CellProfile: how imperfect the twin's cell is (None: ideal)
     anchor_mm: float = 0.0      # twin.perception.Perception(anchor_m=...): heights this near the plan's level read it; 0 = off
+    calibration_error: str = "none"  # --calibration-error: how far perception's T_bin_cam is off the camera's, KIND:AMOUNT
 
 
 def make_perception(setup: Setup):
@@ -723,9 +724,9 @@ def format_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "max_boxes", "buffer", "lookahead", "opening",
-               "track_bin", "frames", "profile", "anchor_mm")
-RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0}  # keys that files written before them lack
+RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "calibration_error", "max_boxes", "buffer",
+               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm")
+RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none"}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -788,6 +789,22 @@ def worker_env() -> dict:
     return {"MUJOCO_GL": os.environ["MUJOCO_GL"]}
 
 
+def calibration_offset(T_bin_cam, error: str):
+    """T_bin_cam off by `error`, "KIND:AMOUNT" (calibration.sensitivity.perturb: shift_x, shift_z in mm along the
+    bin's axes; tilt, yaw in deg about the camera centre); RealSimError (one line) on a malformed one."""
+    from calibration.sensitivity import KINDS, perturb
+
+    kind, _, amount = error.partition(":")
+    try:
+        value = float(amount)
+    except ValueError:
+        value = float("nan")
+    if kind not in KINDS or not np.isfinite(value):
+        raise RealSimError(f"--calibration-error {error}: give KIND:AMOUNT with KIND one of {', '.join(KINDS)} "
+                           f"(mm for shifts, deg for rotations), e.g. shift_x:5")
+    return perturb(T_bin_cam, kind, value)
+
+
 def make_setup(args) -> Setup:
     """Validate the arguments that every run shares; RealSimError (one line) on a bad one."""
     from twin.noise import NoiseError, load_noise
@@ -846,13 +863,16 @@ def make_setup(args) -> Setup:
         profile = load_profile(getattr(args, "profile", "ideal"))
     except ProfileError as e:
         raise RealSimError(f"--profile: {e}") from None
+    error = getattr(args, "calibration_error", "none") or "none"
+    if error != "none":
+        cal = replace(cal, T_bin_cam=calibration_offset(cal.T_bin_cam, error))
     why = bin_mismatch(cal, grid_set)
     if why:
         raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile,
-                 anchor)
+                 anchor, error)
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how imperfect the cell is: ideal, real or a profile JSON file (twin.profile, "
                         "assets/cell/profiles.json; docs/main-job.md, 'Cell profiles') (default: %(default)s)")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
+    p.add_argument("--calibration-error", default="none", metavar="KIND:AMOUNT",
+                   help="perception's T_bin_cam off the camera's by a known amount, the camera staying where it is (as a "
+                        "--sweep calibration point): shift_x:MM, shift_z:MM, tilt:DEG or yaw:DEG (default: none)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
     p.add_argument("--max-boxes", type=int, default=DEFAULT_MAX_BOXES, help="boxes per episode at most (the twin's slot pool)")
     p.add_argument("--rrd", type=_rrd_path, default=None, help=f"rerun recording path; 'none' to skip (default: {DEFAULT_RRD})")
@@ -137,7 +140,7 @@ def _run(args, setup, pool) -> dict:
            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
            "rotation": "on" if setup.ruleset.rules.rotation else "off",
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
-           "calibration": setup.calibration.path, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
+           "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
            "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
@@ -208,6 +211,9 @@ def main(argv=None) -> int:
     args.argv = argv
     try:
         if args.sweep is not None:
+            if args.calibration_error != "none":
+                raise RealSimError("--calibration-error sets one run's calibration error; a --sweep sets its own "
+                                   "(--sweep calibration sweeps it): drop one of them")
             args.episodes = 2 if args.episodes is None else args.episodes
             from eval import real_sweep
 
@@ -219,6 +225,7 @@ def main(argv=None) -> int:
         return 2
     print(f"eval.real_sim: {doc['boxes']}, rules {doc['rules']} (support {doc['support']}), noise {doc['noise']}, "
           f"seed {doc['seed']}, {doc['episodes']} episodes per policy"
+          + (f", calibration off by {doc['calibration_error']}" if doc["calibration_error"] != "none" else "")
           + (f", buffer {doc['buffer']}" if doc["buffer"] else "")
           + (f", learned policies with lookahead {doc['lookahead']}" if doc["lookahead"] else ""))
     print(format_table(doc))

@@ -41,6 +41,9 @@ CASES = [
     ("agents.train", ["ppo", "--backend", "ray", "--collector-cpus", "-1"], "--collector-cpus"),
     ("eval.real_sim", ["--ray-address", "local", "--workers", "2"], "exclude each other"),
     ("eval.real_sim", ["--anchor", "5"], "--anchor must be in"),
+    ("eval.real_sim", ["--calibration-error", "shift_y:5"], "shift_x, shift_z, tilt, yaw"),
+    ("eval.real_sim", ["--calibration-error", "tilt:x"], "KIND:AMOUNT"),
+    ("eval.real_sim", ["--calibration-error", "tilt:1", "--sweep", "noise"], "drop one of them"),
     ("agents.train", ["ppo", "--lr-schedule", "cosine"], "--lr-schedule cosine"),
     ("agents.train", ["ppo", "--lr-end", "1e-4"], "--lr-end is the end of a schedule"),
     # seeds

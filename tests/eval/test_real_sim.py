@@ -258,6 +258,24 @@ def test_opening_flag_reaches_perception(tmp_path, monkeypatch):
     assert json.loads(js.read_text())["opening"] is True and True in seen
 
 
+def test_calibration_error_reaches_perception_not_the_camera(tmp_path, monkeypatch):
+    """--calibration-error shift_x:5 hands perception a T_bin_cam 5 mm off along the bin's x (a --sweep calibration
+    point); the calibration file's pose stays, and the JSON records the error."""
+    import numpy as np
+
+    from twin import perception as tp
+
+    seen = []
+    init = tp.Perception.__init__
+    monkeypatch.setattr(tp.Perception, "__init__", lambda self, cal, *a, **k: (seen.append(cal.T_bin_cam), init(self, cal, *a, **k))[1])
+    js = tmp_path / "off.json"
+    assert real_sim.main(["--policy", "heuristic", *SHORT, "--max-boxes", "1", "--calibration-error", "shift_x:5",
+                          "--rrd", "none", "--json", str(js)]) == 0
+    T = tp.load_calibration(None).T_bin_cam
+    assert seen and np.allclose(seen[0][:3, :3], T[:3, :3]) and np.allclose(seen[0][:3, 3] - T[:3, 3], [0.005, 0, 0])
+    assert json.loads(js.read_text())["calibration_error"] == "shift_x:5"
+
+
 def test_resume_continues_a_partial_json(short_run, ppo_checkpoint, tmp_path):
     """A run killed after the heuristic's episode resumes with the ppo episode; the numbers equal the full run."""
     doc = json.loads(json.dumps(short_run["doc"]))
