@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-SAME = ("boxes", "rules", "seed", "noise", "profile", "anchor_mm", "opening", "frames", "max_boxes", "lookahead", "buffer")
+SAME = ("boxes", "rules", "seed", "noise", "profile", "anchor_mm", "opening", "frames", "max_boxes", "lookahead", "buffer",
+        "calibration", "calibration_error", "track_bin")
 
 
 class CompareError(ValueError):
@@ -81,9 +82,11 @@ def markdown(doc: dict) -> str:
     from agents.stats import fmt_interval as f
     b = doc["base"]
     seeds = ", ".join(f"{s['exec_su']:.2f}" for s in doc["seeds"])
+    off = doc["cell"].get("calibration_error")
+    off = f", calibration off by {off}" if off not in (None, "none") else ""
     return "\n".join([
         f"{doc['episodes']} episodes of the main job (env {doc['cell']['boxes']}, profile {doc['cell']['profile']}, "
-        f"anchor {doc['cell']['anchor_mm']} mm, opening {'on' if doc['cell']['opening'] else 'off'}, seed {doc['cell']['seed']}); "
+        f"anchor {doc['cell']['anchor_mm']} mm, opening {'on' if doc['cell']['opening'] else 'off'}{off}, seed {doc['cell']['seed']}); "
         f"{len(doc['seeds'])} seeds against `{b['checkpoint']}`; SU %, mean over seeds and episodes [95 % bootstrap CI across seeds]", "",
         "| agent | executed SU | grid SU | grid-to-execution loss (points) | executed SU per seed |", "|---|---:|---:|---:|---|",
         f"| baseline | {b['exec_su']:.2f} | {b['grid_su']:.2f} | {b['loss']:.2f} | |",

@@ -26,7 +26,9 @@ def test_paired_differences_and_losses(tmp_path):
     assert d["value"] == pytest.approx(0.02) and d["ci95"] == pytest.approx([0.01, 0.03])  # seeds +1, +2, +3 points
     assert doc["loss_minus_base"]["value"] == pytest.approx(-0.02)
     md = twin_compare.markdown(doc)
-    assert "| baseline | 50.00 | 55.00 | 5.00 |" in md and "51.00, 52.00, 53.00" in md
+    assert "| baseline | 50.00 | 55.00 | 5.00 |" in md and "51.00, 52.00, 53.00" in md and "calibration off" not in md
+    drift = [_doc(tmp_path / f"d{i}.json", "ppo", [40, 50, 60], [45, 50, 70], calibration_error="tilt:1") for i in range(3)]
+    assert "opening on, calibration off by tilt:1, seed 0" in twin_compare.markdown(twin_compare.compare(drift[0], drift[1:]))
 
 
 def test_refuses_other_cells_and_episodes(tmp_path, capsys):
@@ -35,6 +37,9 @@ def test_refuses_other_cells_and_episodes(tmp_path, capsys):
     short = _doc(tmp_path / "s.json", "ppo", [40], [45])
     with pytest.raises(twin_compare.CompareError, match="profile"):
         twin_compare.compare(base, [other, other])
+    drift = _doc(tmp_path / "d.json", "ppo", [40, 50], [45, 50], calibration_error="tilt:1")
+    with pytest.raises(twin_compare.CompareError, match="calibration_error"):
+        twin_compare.compare(base, [drift, drift])
     with pytest.raises(twin_compare.CompareError, match="episodes"):
         twin_compare.compare(base, [short, short])
     assert twin_compare.main(["--base", base, "--seeds", f"{tmp_path}/b.json:nope", base]) == 2
