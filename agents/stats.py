@@ -110,3 +110,18 @@ def difference_interval(a_per_seed, b_per_seed, statistic: str = "mean", confide
     xb, bb = _boot(b_per_seed, statistic, n_boot, seed + 1)
     value = _stat(xa[None], statistic)[0] - _stat(xb[None], statistic)[0]
     return _interval(statistic, value, ba - bb, confidence, xa)
+
+
+def ratio_interval(num, den, confidence: float = 0.95, n_boot: int = 10_000, seed: int = 0) -> Interval:
+    """mean(num) / mean(den) for paired scores (the same episodes under two conditions, e.g. executed SU with high
+    and with default depth noise) with a percentile interval from resampling the episode pairs."""
+    a, b = np.asarray(num, dtype=float).reshape(-1), np.asarray(den, dtype=float).reshape(-1)
+    if a.size < 1 or a.size != b.size:
+        raise ValueError(f"ratio_interval needs paired, non-empty scores; got {a.size} and {b.size}")
+    if b.mean() <= 0:
+        raise ValueError("ratio_interval: the denominator's mean must be > 0")
+    idx = np.random.default_rng(seed).integers(0, a.size, size=(n_boot, a.size))
+    sb = b[idx].mean(1)
+    boots = np.divide(a[idx].mean(1), sb, out=np.full(n_boot, np.nan), where=sb > 0)
+    lo, hi = np.nanquantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return Interval("ratio of means", float(a.mean() / b.mean()), float(lo), float(hi), 1, a.size)

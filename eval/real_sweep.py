@@ -150,6 +150,23 @@ def sweep(args, out_json: Path | None = None) -> dict:
     return doc
 
 
+def noise_shares(doc: dict) -> list[str]:
+    """Per policy, each noise point's executed SU as a share of the same episodes' with default noise, with a 95 %
+    paired bootstrap interval over the episodes (agents.stats.ratio_interval)."""
+    from agents.stats import ratio_interval
+
+    out = []
+    for n in dict.fromkeys(r["policy"] for r in doc["rows"]):
+        rows = {r["point"]: r for r in doc["rows"] if r["policy"] == n and r.get("exec_su_episodes")}
+        if "default" not in rows or sum(rows["default"]["exec_su_episodes"]) <= 0:
+            continue
+        shares = [f"{p} {ratio_interval(r['exec_su_episodes'], rows['default']['exec_su_episodes']).fmt(digits=1)} %"
+                  for p, r in rows.items() if p != "default" and len(r["exec_su_episodes"]) == len(rows["default"]["exec_su_episodes"])]
+        if shares:
+            out.append(f"{n}: executed SU as a share of default noise's on the same episodes [95 % CI]: " + ", ".join(shares))
+    return out
+
+
 def format_table(doc: dict) -> str:
     loss = any("loss" in r for r in doc["rows"])
     head = (f"{'point':<16} {'policy':<16} {'exec SU %':>9} {'planned SU %':>12} {'gap pts':>7} {'placed %':>8} {'boxes':>6} "
@@ -163,6 +180,8 @@ def format_table(doc: dict) -> str:
                      + (f" {r['loss']:6.2f} [{r['loss_ci'][0]:.2f}, {r['loss_ci'][1]:.2f}]" if "loss" in r else ""))
     for n, g in doc.get("grid", {}).items():
         lines.append(f"{n}: on the grid alone (exact heightmaps, same episodes) SU {g['grid_su']:.2f} %")
+    if doc["sweep"] == "noise":
+        lines += noise_shares(doc)
     for n, s in doc["policies"].items():
         if "error" in s:
             lines.append(f"{n}: unavailable: {s['error']}")

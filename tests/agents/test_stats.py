@@ -45,3 +45,16 @@ def test_bad_input_names_the_fix():
         stats.seed_interval([[1.0]], statistic="median")
     with pytest.raises(ValueError, match="equally long"):
         stats.seed_interval([[1.0, 2.0], [1.0]])
+
+
+def test_ratio_interval_pairs_the_episodes():
+    den = np.array([40.0, 50.0, 60.0, 30.0])
+    r = stats.ratio_interval(0.9 * den, den)  # every episode at 90 %: no spread to resample
+    assert r.value == pytest.approx(0.9) and r.low == pytest.approx(0.9) and r.high == pytest.approx(0.9)
+    num = np.array([40.0, 20.0, 60.0, 30.0])
+    r = stats.ratio_interval(num, den)
+    assert r.value == pytest.approx(150 / 180) and r.low < r.value < r.high <= 1.0 and r.episodes == 4
+    with pytest.raises(ValueError, match="paired"):
+        stats.ratio_interval([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="> 0"):
+        stats.ratio_interval([1.0], [0.0])
