@@ -304,7 +304,7 @@ def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
         assert f"{r['point']:<16} heuristic        {r['exec_su']:9.2f}" in out
     if doc["rows"][1]["exec_su"] > 0:  # the shares of default noise's SU, episode by episode
         share = 100 * doc["rows"][2]["exec_su"] / doc["rows"][1]["exec_su"]
-        assert f"heuristic: executed SU as a share of default noise's on the same episodes [95 % CI]: none " in out
+        assert "heuristic: executed SU as a share of default noise's on the same episodes [95 % CI]: none " in out
         assert f"high {share:.1f} [{share:.1f}, {share:.1f}] %" in out
     # a sweep killed after its first two cells resumes with the third; the rows equal the full run's
     js = tmp_path / "real_sweep_noise.json"
