@@ -233,7 +233,8 @@ def training_rules(ck: dict):
                      rotation=targs.get("rotation", "on") == "on")
 
 
-CURVE_LOGS = ("eval/su.csv", "time/wall_s.csv")  # what eval.curves and eval.learners read from a run folder
+# what eval.curves and eval.learners read from a run folder (train/su: the SU of the episodes the run collected)
+CURVE_LOGS = ("eval/su.csv", "train/su.csv", "time/wall_s.csv")
 
 
 def seed_checkpoints(path: str | Path) -> list[Path]:
@@ -353,7 +354,7 @@ def main(argv=None):
     e.add_argument("--episodes", type=int, default=256)
     e.add_argument("--seed", type=int, default=20_000)
     e.add_argument("--note", default="", help="how the run actually went (stops, resumes), recorded in the card")
-    e.add_argument("--logs", action="store_true", help="copy the run's curve logs (eval/su, time/wall_s) beside --out")
+    e.add_argument("--logs", action="store_true", help="copy the run's curve logs (eval/su, train/su, time/wall_s) beside --out")
     e.add_argument("--seeds", nargs="+", default=None, metavar="PATH",
                    help="the training seeds' checkpoints (or run folders) this one was chosen from, recorded in the card; "
                         "eval.tables then reports the learned cells across them")

@@ -75,6 +75,19 @@ def test_export_writes_small_checkpoint_and_card(tmp_path):
     assert learned.evaluate_su(agent, "env1", 3, seed=1) == su[:3]  # an episode's SU does not depend on the batch
 
 
+def test_export_copies_the_curve_logs(tmp_path):
+    """--logs: the run's curve scalars (greedy and collected-episode SU, wall time) go beside the export; others not."""
+    src = fake_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    logs = tmp_path / "run" / "logs" / "scalars"
+    for rel in ("eval/su.csv", "train/su.csv", "time/wall_s.csv", "loss/critic.csv"):
+        (logs / rel).parent.mkdir(parents=True, exist_ok=True)
+        (logs / rel).write_text(f"64,{len(rel)}\n")
+    learned.export(str(src), str(tmp_path / "out" / "checkpoint.pt"), "x", episodes=2, seed=1, logs=True)
+    got = sorted(str(p.relative_to(tmp_path / "out" / "logs" / "scalars")) for p in (tmp_path / "out").rglob("*.csv"))
+    assert got == ["eval/su.csv", "time/wall_s.csv", "train/su.csv"]
+    assert (tmp_path / "out" / "logs" / "scalars" / "train/su.csv").read_text() == "64,12\n"
+
+
 def test_export_measures_under_the_runs_rules(tmp_path):
     from agents.grid import GridRules
 
