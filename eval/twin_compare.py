@@ -9,6 +9,11 @@ Each FILE:POLICY names a policy's episodes in a main-job JSON. Reports, over the
 the grid SU (the same agent on the grid alone) and the grid-to-execution loss, and the paired difference in
 executed SU and in loss against the baseline with a 95 % two-level bootstrap interval across seeds
 (agents.stats.seed_interval); every file must hold the same episodes, seed and cell settings.
+
+--reference BASE_FILE:POLICY SEED_FILE:POLICY ... names the same agents' runs in another cell (e.g. without the
+calibration error of the compared runs: `eval.real_sim --calibration-error tilt:1` against the plain main job); each
+agent's loss from the reference to the compared cell (its reference executed SU minus its executed SU, on the
+compared runs' episodes) is then reported, with the paired difference against the baseline's.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+EPISODES = ("boxes", "rules", "seed", "max_boxes")  # what fixes the box sequences: shared with a --reference cell
 SAME = ("boxes", "rules", "seed", "noise", "profile", "anchor_mm", "opening", "frames", "max_boxes", "lookahead", "buffer",
         "calibration", "calibration_error", "track_bin")
 
@@ -47,7 +53,21 @@ def _episodes(doc: dict, policy: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
             np.array(grid if grid is not None else [np.nan] * len(eps), float))
 
 
-def compare(base: str, seeds: list[str], label: str = "") -> dict:
+def _reference(spec: str, doc: dict, eps: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The reference run's executed SU on episodes `eps` and the settings in which its cell differs from doc's."""
+    path, ref, pol = _load(spec)
+    bad = {k: (ref.get(k), doc.get(k)) for k in EPISODES if ref.get(k) != doc.get(k)}
+    if bad:
+        raise CompareError(f"{path} differs in {bad}: a --reference must play the same box sequences")
+    r_ep, r_exec, _ = _episodes(ref, pol)
+    at = {int(e): v for e, v in zip(r_ep, r_exec)}
+    missing = [int(e) for e in eps if int(e) not in at]
+    if missing:
+        raise CompareError(f"{path} lacks episodes {missing}: run the reference on at least the compared episodes")
+    return np.array([at[int(e)] for e in eps]), [k for k in SAME if ref.get(k) != doc.get(k)]
+
+
+def compare(base: str, seeds: list[str], label: str = "", reference: list[str] | None = None) -> dict:
     from agents.stats import seed_interval
 
     bpath, bdoc, bpol = _load(base)
@@ -66,7 +86,7 @@ def compare(base: str, seeds: list[str], label: str = "") -> dict:
     ex = [r["exec_su"] for r in rows]
     loss = [r["grid_su"] - r["exec_su"] for r in rows]
     iv = lambda per_seed: seed_interval([np.asarray(v) / 100 for v in per_seed]).as_dict()  # noqa: E731
-    return {
+    doc = {
         "command": "python -m eval.twin_compare " + " ".join(sys.argv[1:]), "label": label,
         "cell": {k: bdoc.get(k) for k in SAME}, "episodes": len(b_ep),
         "base": {"file": bpath, "policy": bpol, "checkpoint": bdoc.get("agents", {}).get(bpol, {}).get("checkpoint"),
@@ -76,6 +96,17 @@ def compare(base: str, seeds: list[str], label: str = "") -> dict:
         "exec_su": iv(ex), "grid_su": iv([r["grid_su"] for r in rows]), "loss": iv(loss),
         "exec_minus_base": iv([v - b_exec for v in ex]), "loss_minus_base": iv([v - (b_grid - b_exec) for v in loss]),
     }
+    if reference:
+        if len(reference) != 1 + len(seeds):
+            raise CompareError(f"--reference: {len(reference)} given; name the baseline's run, then one per seed "
+                               f"({1 + len(seeds)} in all), in the order of --base and --seeds")
+        b_ref, differs = _reference(reference[0], bdoc, b_ep)
+        refs = [_reference(spec, bdoc, b_ep)[0] for spec in reference[1:]]
+        drop = [rf - r["exec_su"] for rf, r in zip(refs, rows)]
+        doc["reference"] = {"files": list(reference), "differs_in": differs, "base_exec_su": float(b_ref.mean()),
+                            "base_drop": float((b_ref - b_exec).mean()), "exec_su": iv(refs), "drop": iv(drop),
+                            "drop_minus_base": iv([d - (b_ref - b_exec) for d in drop])}
+    return doc
 
 
 def markdown(doc: dict) -> str:
@@ -91,7 +122,20 @@ def markdown(doc: dict) -> str:
         "| agent | executed SU | grid SU | grid-to-execution loss (points) | executed SU per seed |", "|---|---:|---:|---:|---|",
         f"| baseline | {b['exec_su']:.2f} | {b['grid_su']:.2f} | {b['loss']:.2f} | |",
         f"| {doc['label'] or 'seeds'} | {f(doc['exec_su'])} | {f(doc['grid_su'])} | {f(doc['loss'])} | {seeds} |", "",
-        f"Paired against the baseline: executed SU {f(doc['exec_minus_base'])} points, loss {f(doc['loss_minus_base'])} points.", ""])
+        f"Paired against the baseline: executed SU {f(doc['exec_minus_base'])} points, loss {f(doc['loss_minus_base'])} points.", ""]
+        + _reference_lines(doc))
+
+
+def _reference_lines(doc: dict) -> list[str]:
+    from agents.stats import fmt_interval as f
+
+    r = doc.get("reference")
+    if not r:
+        return []
+    return [f"Against the same agents in the reference cell (differing in {', '.join(r['differs_in']) or 'nothing'}), same "
+            f"episodes: executed SU there {r['base_exec_su']:.2f} (baseline) and {f(r['exec_su'])} (seeds); drop to this cell "
+            f"{r['base_drop']:.2f} (baseline) and {f(r['drop'])} points (seeds); paired drop against the baseline's "
+            f"{f(r['drop_minus_base'])} points.", ""]
 
 
 def main(argv=None) -> int:
@@ -102,12 +146,14 @@ def main(argv=None) -> int:
     p.add_argument("--base", required=True, metavar="FILE:POLICY", help="the baseline agent's episodes")
     p.add_argument("--seeds", required=True, nargs="+", metavar="FILE:POLICY", help="one per training seed (at least 2)")
     p.add_argument("--label", default="", help="the seeds' row name")
+    p.add_argument("--reference", nargs="+", default=None, metavar="FILE:POLICY",
+                   help="the same agents in a reference cell: the baseline's run, then one per seed (same order)")
     p.add_argument("--out", type=output_path, default=None, help="write the JSON here (atomically)")
     a = p.parse_args(argv)
     if len(a.seeds) < 2:
         p.error(f"--seeds: {len(a.seeds)} given; an interval across seeds needs at least 2")
     try:
-        doc = compare(a.base, a.seeds, a.label)
+        doc = compare(a.base, a.seeds, a.label, a.reference)
     except CompareError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -45,3 +45,25 @@ def test_refuses_other_cells_and_episodes(tmp_path, capsys):
     assert twin_compare.main(["--base", base, "--seeds", f"{tmp_path}/b.json:nope", base]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "no policy 'nope'" in err and "\n" not in err
+
+
+def test_reference_cell_gives_each_agents_drop(tmp_path):
+    """--reference: the same agents in another cell (30 episodes without a calibration error) against the compared
+    runs (their first 2 episodes with it): each agent's drop, and the seeds' drop paired against the baseline's."""
+    base = _doc(tmp_path / "b.json", "h2rl", [20, 30], [45, 50], calibration_error="tilt:1")
+    seeds = [_doc(tmp_path / f"s{i}.json", "ppo", [20 + i, 30 + i], [45, 50], calibration_error="tilt:1") for i in (1, 2, 3)]
+    ref = [_doc(tmp_path / "rb.json", "h2rl", [40, 50, 99], [45, 50, 99])]
+    ref += [_doc(tmp_path / f"r{i}.json", "ppo", [40, 50, 99], [45, 50, 99]) for i in (1, 2, 3)]
+    r = twin_compare.compare(base, seeds, "ft", ref)["reference"]
+    assert r["differs_in"] == ["calibration_error"] and r["base_exec_su"] == pytest.approx(45) and r["base_drop"] == pytest.approx(20)
+    assert r["drop"]["value"] == pytest.approx(0.18) and r["drop_minus_base"]["ci95"] == pytest.approx([-0.03, -0.01])
+    md = twin_compare.markdown(twin_compare.compare(base, seeds, "ft", ref))
+    assert "differing in calibration_error" in md and "drop to this cell 20.00 (baseline)" in md
+    with pytest.raises(twin_compare.CompareError, match="one per seed"):
+        twin_compare.compare(base, seeds, "ft", ref[:2])
+    other = _doc(tmp_path / "o.json", "ppo", [40, 50], [45, 50], seed=1)
+    with pytest.raises(twin_compare.CompareError, match="same box sequences"):
+        twin_compare.compare(base, seeds, "ft", [*ref[:3], other])
+    short = _doc(tmp_path / "sh.json", "ppo", [40], [45])
+    with pytest.raises(twin_compare.CompareError, match=r"lacks episodes \[1\]"):
+        twin_compare.compare(base, seeds, "ft", [*ref[:3], short])
