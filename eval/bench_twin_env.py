@@ -9,6 +9,9 @@ B. twin.envs.PlacementEnv plays the same episodes with the same heuristic (twin.
 C. twin.torchrl_env.TwinPlacementEnv in TorchRL's ParallelEnv with 1 and --workers workers, the lowest
    feasible action each step, --steps steps per worker after a warm-up reset: placements per second
    and the speed-up. Worker start-up is timed apart.
+D. The same workers under TorchRL's MultiAsyncCollector (each worker steps its own twin on its own episodes, no
+   lockstep), 1 and --workers workers: placements per second from the first delivered batch to the last, and the
+   speed-up.
 Run it with nothing else on the machine: the figures are wall times. Prints a JSON summary (and writes
 it atomically to --out); exit 1 when B's decisions differ from A's.
 """
@@ -84,6 +87,35 @@ def parallel(workers: int, steps: int, seed: int, max_boxes: int) -> dict:
             "placements_per_s": round(steps * workers / wall, 3)}
 
 
+class _FirstFeasible:
+    """The lowest feasible action, as a TensorDict policy a collector can carry to its workers."""
+
+    def __call__(self, td):
+        return _first_feasible(td)
+
+
+def collectors(workers: int, steps: int, seed: int, max_boxes: int) -> dict:
+    from torchrl.collectors import MultiAsyncCollector
+
+    from twin.torchrl_env import TwinPlacementEnv
+
+    per = 4  # placements per delivered batch
+    make = [functools.partial(TwinPlacementEnv, "env2r", seed=seed, max_boxes=max_boxes, first_episode=i,
+                              episode_stride=workers) for i in range(workers)]
+    t0 = time.perf_counter()
+    c = MultiAsyncCollector(make, _FirstFeasible(), frames_per_batch=per, total_frames=per * workers + steps * workers)
+    frames, t_first = 0, None
+    for batch in c:
+        if t_first is None:
+            t_first, start = time.perf_counter(), time.perf_counter() - t0
+            continue
+        frames += batch.numel()
+    wall = time.perf_counter() - t_first
+    c.shutdown()
+    return {"workers": workers, "steps": frames, "wall_s": round(wall, 2), "start_s": round(start, 2),
+            "placements_per_s": round(frames / wall, 3)}
+
+
 def main(argv=None) -> int:
     from agents.cli import Parser, output_path, positive_int, seed
 
@@ -113,11 +145,13 @@ def main(argv=None) -> int:
     per_a = sum(t for t, _ in A) / boxes_a
     per_b = sum(t for t, _, _ in B) / boxes_b
     C = [parallel(w, a.steps, a.seed, a.max_boxes) for w in sorted({1, a.workers})]
+    D = [collectors(w, a.steps, a.seed, a.max_boxes) for w in sorted({1, a.workers})]
     out = {"command": "python -m eval.bench_twin_env " + " ".join(argv if argv is not None else sys.argv[1:]),
            "episodes": a.episodes, "seed": a.seed, "boxes": boxes_a, "load_before": round(load, 2),
            "main_job_s_per_box": round(per_a, 3), "env_s_per_box": round(per_b, 3), "env_over_main_job": round(per_b / per_a, 3),
            "same_decisions_and_rewards": same, "parallel": C,
-           "parallel_speedup": round(C[-1]["placements_per_s"] / C[0]["placements_per_s"], 2)}
+           "parallel_speedup": round(C[-1]["placements_per_s"] / C[0]["placements_per_s"], 2),
+           "async_collectors": D, "async_speedup": round(D[-1]["placements_per_s"] / D[0]["placements_per_s"], 2)}
     if a.out:
         from agents.atomic import atomic_json
 

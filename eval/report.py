@@ -179,6 +179,13 @@ def render(results: Path = RESULTS) -> str:
                 "`twin.torchrl_env.TwinPlacementEnv` in TorchRL's `ParallelEnv` (lowest feasible action each step):", "",
                 "| workers | placements | wall s | placements / s | start s |", "|---:|---:|---:|---:|---:|", rows, "",
                 f"Speed-up: {doc['parallel_speedup']:.2f} x.", ""]
+        if doc.get("async_collectors"):
+            rows = "\n".join(f"| {c['workers']} | {c['steps']} | {c['wall_s']} | {c['placements_per_s']:.3f} | {c['start_s']} |"
+                             for c in doc["async_collectors"])
+            out += ["The same workers under TorchRL's `MultiAsyncCollector` (each steps its own twin on its own episodes, "
+                    "resets included; timed from the first delivered batch):", "",
+                    "| workers | placements | wall s | placements / s | start s |", "|---:|---:|---:|---:|---:|", rows, "",
+                    f"Speed-up: {doc['async_speedup']:.2f} x.", ""]
     f = results / "tables.json"
     if f.is_file():
         doc = _load(f)
@@ -229,7 +236,8 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         fused = f", {doc['frames']} frames fused" if doc.get("frames", 1) > 1 else ""
         opened = ", opening on" if doc.get("opening") else ""
-        out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}",
+        out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
+                + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else ""),
                 "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
                 f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
                 "perception.", "", "```", sweep_table(doc), "```", ""]
