@@ -237,6 +237,7 @@ def render(results: Path = RESULTS) -> str:
         fused = f", {doc['frames']} frames fused" if doc.get("frames", 1) > 1 else ""
         opened = ", opening on" if doc.get("opening") else ""
         out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
+                + (f", profile {doc['profile']}" if doc["sweep"] != "profile" and doc.get("profile", "ideal") != "ideal" else "")
                 + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else ""),
                 "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
                 f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
