@@ -87,13 +87,6 @@ def parallel(workers: int, steps: int, seed: int, max_boxes: int) -> dict:
             "placements_per_s": round(steps * workers / wall, 3)}
 
 
-class _FirstFeasible:
-    """The lowest feasible action, as a TensorDict policy a collector can carry to its workers."""
-
-    def __call__(self, td):
-        return _first_feasible(td)
-
-
 def collectors(workers: int, steps: int, seed: int, max_boxes: int) -> dict:
     from torchrl.collectors import MultiAsyncCollector
 
@@ -103,7 +96,7 @@ def collectors(workers: int, steps: int, seed: int, max_boxes: int) -> dict:
     make = [functools.partial(TwinPlacementEnv, "env2r", seed=seed, max_boxes=max_boxes, first_episode=i,
                               episode_stride=workers) for i in range(workers)]
     t0 = time.perf_counter()
-    c = MultiAsyncCollector(make, _FirstFeasible(), frames_per_batch=per, total_frames=per * workers + steps * workers)
+    c = MultiAsyncCollector(make, _first_feasible, frames_per_batch=per, total_frames=per * workers + steps * workers)
     frames, t_first = 0, None
     for batch in c:
         if t_first is None:

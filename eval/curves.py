@@ -37,8 +37,8 @@ def curve(run: Path, metric: str = "eval/su", window: int = 1):
     wall = dict(read_scalar(run, "time/wall_s"))
     pts = [(s, wall[s], v) for s, v in su if s in wall]
     vals = [p[2] for p in pts]
-    vals = [sum(vals[max(0, i - window + 1):i + 1]) / len(vals[max(0, i - window + 1):i + 1]) for i in range(len(vals))]
-    return [p[0] for p in pts], [p[1] for p in pts], vals
+    last = [vals[max(0, i - window + 1):i + 1] for i in range(len(vals))]  # the up to `window` points ending at i
+    return [p[0] for p in pts], [p[1] for p in pts], [sum(w) / len(w) for w in last]
 
 
 def teacher_cost(run: Path):
