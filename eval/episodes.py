@@ -24,7 +24,7 @@ from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
 from twin.episode import FATAL, twin_catalogue
 from twin.episode import episode_sequence as twin_episode_sequence
-from twin.perception import plan_anchor_mm
+from twin.perception import plan_anchor_mm, plan_region_mm
 
 DEFAULT_POLICIES = ("h2rl", "heuristic")
 DEFAULT_EPISODES = 10
@@ -60,6 +60,7 @@ class Setup:
     profile: object = None      # twin.profile.CellProfile: how imperfect the twin's cell is (None: ideal)
     anchor_mm: float = 0.0      # twin.perception.Perception(anchor_m=...): heights this near the plan's level read it; 0 = off
     calibration_error: str = "none"  # --calibration-error: how far perception's T_bin_cam is off the camera's, KIND:AMOUNT
+    region_mm: float = 0.0      # twin.perception.Perception(region_m=...): each region of the plan reads as one surface; 0 = off
 
 
 def make_perception(setup: Setup):
@@ -72,8 +73,10 @@ def make_perception(setup: Setup):
     if setup.track_bin:
         from twin.bin_pose import TrackingPerception
 
-        return TrackingPerception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000)
-    return Perception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000)
+        return TrackingPerception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000,
+                                  region_m=setup.region_mm / 1000)
+    return Perception(setup.calibration, rule, opening=setup.opening, anchor_m=setup.anchor_mm / 1000,
+                      region_m=setup.region_mm / 1000)
 
 
 def episode_sequence(setup: Setup, episode: int) -> list[int]:
@@ -725,8 +728,8 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "calibration_error", "max_boxes", "buffer",
-               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm")
-RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none"}  # keys that files written before them lack
+               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm", "region_mm")
+RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none", "region_mm": 0.0}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -850,6 +853,10 @@ def make_setup(args) -> Setup:
     except ValueError as e:
         raise RealSimError(f"--anchor {e}") from None
     try:
+        region = plan_region_mm(grid_set.cell_mm, getattr(args, "region", 0.0), anchor)
+    except ValueError as e:
+        raise RealSimError(f"--region {e}") from None
+    try:
         noise = load_noise(args.noise)
     except NoiseError as e:
         raise RealSimError(f"--noise: {e}") from None
@@ -872,7 +879,7 @@ def make_setup(args) -> Setup:
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile,
-                 anchor, error)
+                 anchor, error, region)
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

@@ -76,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="plan anchor: a cell whose perceived height is within MM of the level the cell's own placements "
                         "should have built reads that level (twin.perception.Perception anchor_m; docs/main-job.md, 'Plan anchor'); "
                         f"0 = off (default: {ANCHOR_SHARE:g} of the catalogue's cell, 4.9 mm for env2r)")
+    p.add_argument("--region", type=float, default=0.0, metavar="MM",
+                   help="region anchor: each region of the plan's map (cells of one expected level) reads as one surface, "
+                        "its median's level, for the cells within MM of that median (twin.perception.Perception region_m; "
+                        "docs/main-job.md, 'Region anchor'); needs --anchor > 0; 0 = off (default: %(default)s)")
     p.add_argument("--frames", type=int, default=1, metavar="K",
                    help="depth frames per decision, fused by a per-sub-cell median (1 = one frame; docs/main-job.md, 'Noisy depth')")
     p.add_argument("--track-bin", choices=("on", "off"), default="off",
@@ -142,7 +146,7 @@ def _run(args, setup, pool) -> dict:
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
-           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "rrd": rrd,
+           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     done = load_partial(args.json, doc) if args.resume else {}

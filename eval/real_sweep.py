@@ -57,7 +57,7 @@ def label(kind: str, p: tuple[str, float]) -> str:
 
 
 SWEEP_RESUME_KEYS = ("sweep", "boxes", "rules", "seed", "episodes", "noise", "calibration", "max_boxes", "track_bin", "frames",
-                     "opening", "profile", "anchor_mm")
+                     "opening", "profile", "anchor_mm", "region_mm")
 
 
 def point_setup(kind: str, p: tuple[str, float], setup):
@@ -79,7 +79,7 @@ def point_setup(kind: str, p: tuple[str, float], setup):
 
 def finished_rows(path: Path, doc: dict) -> list[dict]:
     """Rows of a killed sweep's JSON written with the same settings (--resume)."""
-    return list((read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0}) or {}).get("rows", []))
+    return list((read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0, "region_mm": 0.0}) or {}).get("rows", []))
 
 
 def add_loss(doc: dict) -> None:
@@ -111,6 +111,7 @@ def sweep(args, out_json: Path | None = None) -> dict:
     doc["workers"] = args.workers
     doc["track_bin"] = setup.track_bin
     doc["frames"], doc["opening"], doc["anchor_mm"] = setup.frames, setup.opening, setup.anchor_mm
+    doc["region_mm"] = setup.region_mm
     done = {(r["point"], r["policy"]): r for r in finished_rows(out_json, doc)} if args.resume and out_json else {}
     t0 = time.perf_counter()
     # the same policies on the grid alone (exact heightmaps): what perception noise, calibration error and the

@@ -212,6 +212,7 @@ def render(results: Path = RESULTS) -> str:
                         if doc.get(k, default) != default)
         extra += ", opening on" if doc.get("opening") else ""
         extra += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
+        extra += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}{extra}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
     bench = [_load(f) for f in sorted(results.glob("bench_perception_*.json"))]
@@ -236,6 +237,7 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         fused = f", {doc['frames']} frames fused" if doc.get("frames", 1) > 1 else ""
         opened = ", opening on" if doc.get("opening") else ""
+        opened += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
         out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
                 + (f", profile {doc['profile']}" if doc["sweep"] != "profile" and doc.get("profile", "ideal") != "ideal" else "")
                 + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else ""),

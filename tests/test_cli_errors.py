@@ -41,6 +41,8 @@ CASES = [
     ("agents.train", ["ppo", "--backend", "ray", "--collector-cpus", "-1"], "--collector-cpus"),
     ("eval.real_sim", ["--ray-address", "local", "--workers", "2"], "exclude each other"),
     ("eval.real_sim", ["--anchor", "5"], "--anchor must be in"),
+    ("eval.real_sim", ["--anchor", "0", "--region", "10"], "--region 10 needs the plan anchor on (--anchor > 0)"),
+    ("eval.real_sim", ["--region", "25"], "--region must be in [0, 20) mm"),
     ("eval.real_sim", ["--calibration-error", "shift_y:5"], "shift_x, shift_z, tilt, yaw"),
     ("eval.real_sim", ["--calibration-error", "tilt:x"], "KIND:AMOUNT"),
     ("eval.real_sim", ["--calibration-error", "tilt:1", "--sweep", "noise"], "drop one of them"),

@@ -60,6 +60,7 @@ class PlacementOptions:
     max_boxes: int = 30                    # boxes per episode at most (the twin's slot pool)
     opening: bool = False                  # twin.perception 2x2 opening of the perceived levels
     anchor_mm: float = 0.0                 # plan anchor (twin.perception.Perception anchor_m) in mm; 0 = off
+    region_mm: float = 0.0                 # region anchor (twin.perception.Perception region_m) in mm; 0 = off
     track_bin: bool = False                # twin.bin_pose.TrackingPerception: re-fit T_bin_cam from the rim every frame
     profile: str = "ideal"                 # twin.profile: ideal, real or a profile JSON file
     normalize_reward: bool = False
@@ -108,7 +109,7 @@ class PlacementEnv(dm_env.Environment):
     def __init__(self, box_set: str | BoxSet = "env2r", seed: int = 0, options: PlacementOptions = PlacementOptions(),
                  cell=None):
         from twin.noise import NoiseError, load_noise
-        from twin.perception import CalibrationError, bin_mismatch, load_calibration
+        from twin.perception import CalibrationError, bin_mismatch, load_calibration, plan_region_mm
 
         try:
             self.grid_set = load_box_set(box_set) if isinstance(box_set, str) else box_set
@@ -136,6 +137,10 @@ class PlacementEnv(dm_env.Environment):
         if not 0 <= o.anchor_mm < self.grid_set.cell_mm / 2:
             raise TwinEnvError(f"anchor_mm must be in [0, {self.grid_set.cell_mm / 2:g}) (under half a cell; 0 = off), "
                                f"got {o.anchor_mm:g}")
+        try:
+            plan_region_mm(self.grid_set.cell_mm, o.region_mm, o.anchor_mm, "anchor_mm")
+        except ValueError as e:
+            raise TwinEnvError(f"region_mm {e}") from None
         W, L, H = self.grid_set.bin_size
         why = bin_mismatch(self.calibration, self.grid_set)
         if why:
@@ -203,10 +208,11 @@ class PlacementEnv(dm_env.Environment):
             from twin.bin_pose import TrackingPerception
 
             self._perception = TrackingPerception(self.calibration, rule, opening=self.options.opening,
-                                                  anchor_m=self.options.anchor_mm / 1000)
+                                                  anchor_m=self.options.anchor_mm / 1000,
+                                                  region_m=self.options.region_mm / 1000)
         else:
             self._perception = Perception(self.calibration, rule, opening=self.options.opening,
-                                          anchor_m=self.options.anchor_mm / 1000)
+                                          anchor_m=self.options.anchor_mm / 1000, region_m=self.options.region_mm / 1000)
         self._expected = np.zeros((self.W, self.L), np.int64)  # levels the executed placements should have built
         self._prior = None
         self._k = 0

@@ -71,6 +71,24 @@ def plan_anchor_mm(cell_mm: float, anchor_mm: float | None = None) -> float:
     return anchor
 
 
+# The region anchor's default band, as a share of the catalogue's cell (twin.perception.Perception region_m): a cell
+# within a cell height of its region's median reads the region's level (docs/main-job.md, "Region anchor").
+REGION_SHARE = 1.0
+
+
+def plan_region_mm(cell_mm: float, region_mm: float | None = None, anchor_mm: float = 1.0,
+                   anchor_flag: str = "--anchor") -> float:
+    """The region anchor's band [mm]: `region_mm`, or REGION_SHARE of a cell when None (0 when the plan anchor is
+    off). ValueError (the message completes "--region ...") where it is not in [0, two cells) or it is on without
+    the plan anchor."""
+    region = (REGION_SHARE * cell_mm if anchor_mm > 0 else 0.0) if region_mm is None else float(region_mm)
+    if not 0 <= region < 2 * cell_mm:
+        raise ValueError(f"must be in [0, {2 * cell_mm:g}) mm (under two cells; 0 = off), got {region:g}")
+    if region > 0 and anchor_mm <= 0:
+        raise ValueError(f"{region:g} needs the plan anchor on ({anchor_flag} > 0)")
+    return region
+
+
 class CalibrationError(ValueError):
     """A calibration file that cannot be used; the message names the problem and the fix."""
 
@@ -236,19 +254,30 @@ class Perception:
     anchor_m: [m] with an ``expected`` map (the levels the cell's own plan has built), a cell whose height is
         within this of its expected level reads that level; further off it reads by the rule. 0: off. A carton
         top a few mm over its nominal height then does not read a level up where the plan put it;
+    region_m: [m] with the anchor on: each region of the ``expected`` map (4-connected cells of one expected level,
+        the floor included) reads as one surface. Its median height gives the region's level (the expected level
+        where the median is within ``anchor_m`` of it, else the rule's level of the median), and every cell of the
+        region within ``region_m`` of that median reads it; a cell further off reads by itself (a displaced or
+        toppled box). 0: off, each cell is anchored on its own. A carton top bulged a few mm over its nominal
+        height then reads one level, not a patchwork of two where noise straddles the anchor's edge (see
+        ``anchor_regions``);
     opening: remove isolated raised cells with a 2x2 grayscale opening of the levels (see ``open_levels``).
         Off by default here; the main job turns it on (eval.real_sim --opening): in the ideal cell it is within
         noise, in the real cell it removes the line a displaced carton's edge leaves (docs/main-job.md).
     """
 
     def __init__(self, calibration: Calibration, rule: CellRule, inset_m: float = 0.002, above_m: float = 0.05, min_sub: int = 6,
-                 opening: bool = False, sub_stat: str = "mean", min_seen: float = MIN_SEEN, anchor_m: float = 0.0):
+                 opening: bool = False, sub_stat: str = "mean", min_seen: float = MIN_SEEN, anchor_m: float = 0.0,
+                 region_m: float = 0.0):
         if sub_stat not in SUB_STATS:
             raise CalibrationError(f"sub_stat {sub_stat!r}: choose one of {', '.join(SUB_STATS)}")
         self.sub_stat = sub_stat
         if not 0 <= anchor_m < rule.cell_m / 2:
             raise CalibrationError(f"anchor_m {anchor_m}: give 0 (off) up to under half a cell ({rule.cell_m / 2} m)")
         self.anchor_m = float(anchor_m)
+        if not 0 <= region_m < rule.cell_m * 2:
+            raise CalibrationError(f"region_m {region_m}: give 0 (off) up to under two cells ({rule.cell_m * 2} m)")
+        self.region_m = float(region_m)
         self.cal = calibration
         self.opening = opening
         self.rule = rule
@@ -385,9 +414,32 @@ class Perception:
                 raise CalibrationError(f"expected heightmap is {expected.shape}, this perception makes {lv.shape}")
             near = np.abs(h - expected * self.rule.cell_m) <= self.anchor_m
             lv = np.where(near, expected, lv).astype(np.int64)
+            if self.region_m > 0:
+                lv = anchor_regions(h, lv, expected, self.rule, self.anchor_m, self.region_m)
         if self.opening:
             lv = open_levels(lv)
         return PerceivedHeightmap(lv, h, hole, seen_fraction)
+
+
+def anchor_regions(height_m: np.ndarray, levels: np.ndarray, expected: np.ndarray, rule: CellRule, anchor_m: float,
+                   region_m: float) -> np.ndarray:
+    """Levels int64 [W, L] with each region of ``expected`` read as one surface (``Perception``'s ``region_m``).
+
+    height_m: cell heights [W, L] in [m] (holes filled); levels: the per-cell reading [W, L]; expected: the levels
+    the plan built [W, L]. A region is a 4-connected set of cells of one expected level. Its median height m gives
+    its level (the expected one where |m - expected| <= anchor_m [m], else ``rule.levels(m)``); the cells within
+    region_m [m] of m take it, the others keep their own reading.
+    """
+    out = np.array(levels, np.int64, copy=True)
+    c = rule.cell_m
+    for e in np.unique(expected):
+        lab, n = ndimage.label(expected == e)
+        for i in range(1, n + 1):
+            cells = lab == i
+            m = float(np.median(height_m[cells]))
+            level = int(e) if abs(m - e * c) <= anchor_m else int(rule.levels(np.array(m)))
+            out[cells & (np.abs(height_m - m) <= region_m)] = level
+    return out
 
 
 def open_levels(levels: np.ndarray) -> np.ndarray:

@@ -79,6 +79,8 @@ def test_a_bad_action_ends_the_episode_with_a_named_outcome(action):
     ({"max_boxes": 0}, "max_boxes must be >= 1"),
     ({"noise": "nosuch"}, "nosuch"),
     ({"anchor_mm": 5.0}, "anchor_mm must be in [0, 5)"),
+    ({"region_mm": 10.0}, "region_mm 10 needs the plan anchor on (anchor_mm > 0)"),
+    ({"anchor_mm": 4.9, "region_mm": 20.0}, "region_mm must be in [0, 20) mm"),
 ])
 def test_bad_options_are_one_line_errors(kwargs, needle):
     with pytest.raises(TwinEnvError) as e:

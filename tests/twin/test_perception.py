@@ -15,8 +15,8 @@ from eval.bench_perception import Placed, bin_scene
 from twin.camera import CameraRenderer
 from twin.heightmap import Boxes, CellRule, HeightmapError, true_heightmap, true_heightmap_from_physics
 from twin.noise import apply_noise, load_noise
-from twin.perception import (DEFAULT_CALIBRATION, CalibrationError, Perception, calibration_from_model,
-                             fill_holes, load_calibration, write_calibration)
+from twin.perception import (DEFAULT_CALIBRATION, CalibrationError, Perception, anchor_regions, calibration_from_model,
+                             fill_holes, load_calibration, plan_region_mm, write_calibration)
 
 BS = load_box_set("env2r")
 RULE = CellRule.from_box_set(BS)
@@ -311,3 +311,51 @@ def test_plan_anchor_reads_a_bulged_top_at_its_planned_level():
     np.testing.assert_array_equal(Perception(cal, RULE, anchor_m=0.004)(depth).heightmap, plain)  # no plan: the rule
     with pytest.raises(CalibrationError, match="anchor_m"):
         Perception(cal, RULE, anchor_m=0.005)
+
+
+def test_anchor_regions_read_each_region_as_one_surface():
+    """A region of the plan's map reads one level: its median's (the expected level where the median is within the
+    anchor, else the rule's), for the cells within the band of the median; a cell further off keeps its reading."""
+    c = RULE.cell_m
+    expected = np.zeros((30, 30), np.int64)
+    expected[0:16, 0:14] = 6  # a carton planned 6 levels high
+    expected[20:30, 0:10] = 5  # another, 5 levels
+    h = np.zeros((30, 30))
+    rng = np.random.default_rng(0)
+    h[0:16, 0:14] = 0.0640 + rng.normal(0, 0.002, (16, 14))  # 4 mm over its plan, noise straddles the 4.9 mm edge
+    h[20:30, 0:10] = 0.0560 + rng.normal(0, 0.001, (10, 10))  # 6 mm over: past the anchor, the rule reads 6
+    h[20, 9] = 0.110  # a box on top that the plan does not know
+    h[16, 4:8] = 0.0075  # floor cells beside the carton: edge noise, level 1 by the rule
+    per_cell = RULE.levels(h)
+    near = np.abs(h - expected * c) <= 0.0049
+    per_cell = np.where(near, expected, per_cell)
+    assert (per_cell[0:16, 0:14] == 7).any() and (per_cell[0:16, 0:14] == 6).any()  # the patchwork
+    out = anchor_regions(h, per_cell, expected, RULE, 0.0049, 0.010)
+    assert (out[0:16, 0:14] == 6).all()
+    assert (out[20:30, 0:10][h[20:30, 0:10] < 0.1] == 6).all() and out[20, 9] == RULE.levels(np.array(0.110))
+    assert (out[16:20] == 0).all() and (out[:, 14:] == 0).all()
+    np.testing.assert_array_equal(anchor_regions(h, per_cell, expected, RULE, 0.0049, 0.0005)[0:16, 0:14] == 6,
+                                  (np.abs(h - np.median(h[0:16, 0:14])) <= 0.0005)[0:16, 0:14] | (per_cell[0:16, 0:14] == 6))
+
+
+def test_region_anchor_reads_a_noisy_bulged_top_as_one_level():
+    """Rendered: a carton bulged 4.6 mm over its 5 planned levels under high noise, 5 frames fused. The per-cell
+    anchor leaves cells of its top a level up; the region anchor reads the whole top at 5, and the unplanned
+    box beside it as the plain reading does. The band needs the anchor, and stays under two cells."""
+    w, l, _ = SKU["R16-14-05"].size_mm
+    _, _, depth, cal = _render([Placed((w, l, 54.6), 0, 0, 0, 0.0), Placed(SKU["R12-12-05"].size_mm, 16, 16, 0, 0.0)])
+    rng = np.random.default_rng(3)
+    frames = np.stack([apply_noise(depth, cal.intrinsics, load_noise("high"), rng) for _ in range(5)])
+    expected = np.zeros((30, 30), np.int64)
+    expected[0:16, 0:14] = 5
+    cell = Perception(cal, RULE, anchor_m=0.0049)(frames, expected=expected).heightmap
+    region = Perception(cal, RULE, anchor_m=0.0049, region_m=0.010)(frames, expected=expected).heightmap
+    assert (cell[1:15, 1:13] == 6).sum() >= 3
+    assert (region[1:15, 1:13] == 5).all()
+    np.testing.assert_array_equal(region[17:27, 17:27], cell[17:27, 17:27])  # no plan there: its own reading
+    assert (region[17:27, 17:27] == 5).mean() > 0.9
+    with pytest.raises(CalibrationError, match="region_m"):
+        Perception(cal, RULE, anchor_m=0.0049, region_m=0.020)
+    assert plan_region_mm(10.0, None, 4.9) == 10.0 and plan_region_mm(10.0, None, 0.0) == 0.0
+    with pytest.raises(ValueError, match="needs the plan anchor"):
+        plan_region_mm(10.0, 5.0, 0.0)
