@@ -7,6 +7,9 @@
 ``mask`` is the grid's feasibility mask ([B, 2, W, L] or flat [B, 2*W*L]). With
 ``mask_mode="predicted"`` the actor's feasibility head blocks actions instead (paper section III-C);
 the env's mask is then not used, only the bin's geometry (a footprint must lie inside the bin).
+``mask_mode="predicted-lid"`` adds the bin's lid to that geometry: a placement whose box would stand above the bin
+(the footprint's highest cell plus the box's height over H) is blocked by arithmetic, the head's prediction
+decides the rest (the support rule). docs/learning.md, "The feasibility threshold", says why.
 
     python -m agents.learned export RUN/checkpoint.pt --out agents/checkpoints/env1_student.pt --command "..."
 writes a small checkpoint (no optimiser state) and its JSON card with the SU it measures.
@@ -28,7 +31,7 @@ from agents.checkpoint import CheckpointError, load_checkpoint
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 KINDS = {"h2rl": "student", "student": "student", "ppo": "ppo", "teacher": "teacher"}
-MASK_MODES = ("env", "predicted")
+MASK_MODES = ("env", "predicted", "predicted-lid")
 
 __all__ = ["CheckpointError", "LearnedAgent", "load_agent", "make_learned_policy", "make_critic", "shipped_path",
            "resolve_shipped"]
@@ -55,6 +58,16 @@ def resolve_shipped(env: str, name: str, rules: str = "literal", directory: Path
         return own, False
     literal = at("literal")
     return (literal, True) if literal.is_file() else (own, False)
+
+
+def under_lid(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int) -> torch.Tensor:
+    """Placements whose box stays under the bin's height: bool [B, 2*W*L], the footprint's highest cell plus the
+    box's height <= bin_height (all in cells). Footprints past the bin's walls are False."""
+    from agents.grid import footprint_stats, inside_bin
+
+    W, L = heightmaps.shape[1:]
+    z = footprint_stats(heightmaps, boxes).z
+    return ((z + boxes[:, 2, None, None, None] <= bin_height) & inside_bin(boxes, W, L)).flatten(1)
 
 
 class LearnedAgent:
@@ -101,8 +114,13 @@ class LearnedAgent:
         self._need_actor()
         W, L, _ = self.bin_size
         logits, feas = self.actor(heightmaps.to(self.device), boxes.to(self.device))
-        if self.mask_mode == "predicted":
+        if self.mask_mode in ("predicted", "predicted-lid"):
             allowed = self.predicted_allowed(boxes, feas, rotation)
+            if self.mask_mode == "predicted-lid":  # where the head allows nothing under the lid: all under it
+                lid = under_lid(heightmaps.to(self.device), boxes.to(self.device), self.bin_size[2])
+                allowed = allowed & lid
+                none = ~allowed.any(1)
+                allowed[none] = lid[none]
         else:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")

@@ -50,8 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "decisions (agents.planner); 0 = off")
     p.add_argument("--plan-candidates", type=int, default=8, metavar="M", help="--plan: the agent's M preferred placements are compared")
     p.add_argument("--plan-horizon", type=int, default=20, metavar="K", help="--plan: boxes per sampled future")
-    p.add_argument("--mask", default="env", choices=("env", "predicted"),
-                   help="learned policies: block actions by the env's exact mask or by the feasibility head's prediction")
+    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+                   help="learned policies: block actions by the env's exact mask, by the feasibility head's prediction, "
+                        "or by the head with the bin's lid checked by arithmetic (predicted-lid; docs/learning.md)")
     p.add_argument("--feas-threshold", type=float, default=0.5,
                    help="--mask predicted: an action is allowed where P(feasible) > this (0 < t < 1)")
     p.add_argument("--perturb", default=None, metavar="MODEL",
@@ -136,7 +137,7 @@ def run(args) -> dict:
         "mask": args.mask,
         "perturb": args.perturb,
         "perturb_redraw": args.perturb_redraw if args.perturb else None,
-        "feas_threshold": args.feas_threshold if args.mask == "predicted" else None,
+        "feas_threshold": args.feas_threshold if args.mask != "env" else None,
         "lookahead_score": args.lookahead_score if args.lookahead else None,
         "rules": rs.name,
         "support": rules.support,
@@ -167,7 +168,8 @@ def main(argv=None) -> int:
         look = f" + lookahead {out['lookahead']} ({out['lookahead_score']})" if out["lookahead"] else ""
         look += (f" + plan ({out['plan']['samples']} futures x {out['plan']['candidates']} candidates, "
                  f"horizon {out['plan']['horizon']})") if out["plan"] else ""
-        look += f", predicted mask (threshold {out['feas_threshold']})" if out["mask"] == "predicted" else ""
+        look += (f", {out['mask'].replace('-', ' + ')} mask (threshold {out['feas_threshold']})" if out["mask"] != "env"
+                 else "")
         look += f", perceived maps ({out['perturb']}, redrawn on {out['perturb_redraw']})" if out["perturb"] else ""
         print(f"{out['env']} {out['policy']}{look} [rules {out['rules']}, rotation {out['rotation']}]: "
               f"SU {100 * out['su_mean']:.2f} % +- {100 * out['su_sem']:.2f} ({out['su_metric']}) over "

@@ -3,9 +3,11 @@ and whether re-ranking the allowed actions by the head's confidence helps.
 
     python -m eval.mask_errors --run agents/checkpoints/seeds/env2-paper-240k_student_s2 --episodes 300 --seed 10000
 
-Per row: volume SU, how many episodes end on an infeasible decision, and how much of the gap to the env mask those
-episodes carry. ``rerank w`` picks, among the actions the head allows (P(feasible) > 0.5), the one with the highest
-log pi(a) + w * log P(feasible | a). Diagnostic: run it on a training eval seed, not the reporting seed.
+Per row: volume SU, how many episodes end on an infeasible decision, why those decisions were infeasible (the box
+would stand above the bin's lid, or the footprint lacks the support the rules ask), and how much of the gap to the
+env mask those episodes carry. ``rerank w`` picks, among the actions the head allows (P(feasible) > 0.5), the one
+with the highest log pi(a) + w * log P(feasible | a); ``predicted mask + lid`` checks the lid by arithmetic
+(``mask_mode="predicted-lid"``). Diagnostic: run it on a training eval seed, not the reporting seed.
 """
 from __future__ import annotations
 
@@ -33,6 +35,30 @@ class Rerank:
         return flat_to_rxy(score.masked_fill(~allowed, float("-inf")).argmax(1), W, L)
 
 
+class Causes:
+    """A policy wrapper that counts why its infeasible decisions are infeasible: ``lid`` (the footprint's highest cell
+    plus the box's height is over the bin's height) or ``support`` (under the lid, the rules' support test fails).
+    Slots with no feasible action (episodes already over) are not counted."""
+
+    def __init__(self, policy, bin_height: int):
+        self.policy, self.H = policy, bin_height
+        self.counts = {"lid": 0, "support": 0}
+
+    def __call__(self, batch):
+        from agents.grid import footprint_stats
+
+        a = self.policy(batch)
+        r, x, y = a[:, 0], a[:, 1], a[:, 2]
+        b = torch.arange(len(a))
+        bad = ~batch.mask[b, r, x, y] & batch.mask.flatten(1).any(1)
+        if bad.any():
+            z = footprint_stats(batch.heightmap, batch.box).z[b, r, x, y]
+            lid = z + batch.box[:, 2] > self.H
+            self.counts["lid"] += int((bad & lid).sum())
+            self.counts["support"] += int((bad & ~lid).sum())
+        return a
+
+
 def measure(run: str, env: str, rules: str, episodes: int, seed: int, weights=(1.0, 3.0, 10.0)) -> list[dict]:
     from agents.boxes import load_box_set
     from agents.evaluate import evaluate
@@ -43,13 +69,16 @@ def measure(run: str, env: str, rules: str, episodes: int, seed: int, weights=(1
     bs, rs = load_box_set(env), get_ruleset(rules)
     agent = LearnedAgent(load_checkpoint(run_checkpoint(run), agent_env(bs)))
     rows, base = [], None
-    policies = [("env mask", "env", agent), ("predicted mask", "predicted", agent)] + \
+    policies = [("env mask", "env", agent), ("predicted mask", "predicted", agent),
+                ("predicted mask + lid", "predicted-lid", agent)] + \
                [(f"rerank w={w:g}", "predicted", Rerank(agent, w)) for w in weights]
     for name, mode, pol in policies:
         agent.mask_mode = mode
         recs = []
-        r = evaluate(pol, bs, episodes, seed=seed, rules=rs.rules, trace=recs.append)
-        row = {"row": name, "su": sum(r.su) / episodes, "infeasible_ends": sum(x["end"] == "infeasible" for x in recs)}
+        causes = Causes(pol, agent.bin_size[2])
+        r = evaluate(causes, bs, episodes, seed=seed, rules=rs.rules, trace=recs.append)
+        row = {"row": name, "su": sum(r.su) / episodes, "infeasible_ends": sum(x["end"] == "infeasible" for x in recs),
+               **{f"infeasible_{k}": v for k, v in causes.counts.items()}}
         if base is None:
             base = r.su
         else:
@@ -84,11 +113,13 @@ def main(argv=None) -> int:
     except CheckpointError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print("| row | volume SU % | episodes ended infeasible | gap to env mask, points | of it in those episodes |")
-    print("|---|---:|---:|---:|---:|")
+    print("| row | volume SU % | episodes ended infeasible | of them over the lid / short of support | gap to env mask, "
+          "points | of it in those episodes |")
+    print("|---|---:|---:|---:|---:|---:|")
     for r in rows:
         g = f"{100 * r['gap']:.2f} | {100 * r['gap_in_infeasible_ends']:.2f}" if "gap" in r else "— | —"
-        print(f"| {r['row']} | {100 * r['su']:.2f} | {r['infeasible_ends']} | {g} |")
+        print(f"| {r['row']} | {100 * r['su']:.2f} | {r['infeasible_ends']} | {r['infeasible_lid']} / "
+              f"{r['infeasible_support']} | {g} |")
     return 0
 
 

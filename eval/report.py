@@ -333,7 +333,10 @@ def render(results: Path = RESULTS) -> str:
                 f"**{doc['chosen']}**. Reported on seed {doc['seed']}, {doc['episodes']} episodes, volume SU % [95 % CI "
                 f"across {len(doc['runs'])} training seeds]:", "",
                 "| mask | SU % |", "|---|---:|", rows, "",
-                f"Chosen threshold minus the env mask: {fmt_interval(d, unit=' points')}.", ""]
+                f"Chosen threshold minus the env mask: {fmt_interval(d, unit=' points')}"
+                + (f"; with the lid checked by arithmetic (`predicted-lid`): "
+                   f"{fmt_interval(doc['chosen_lid_minus_env'], unit=' points')}" if "chosen_lid_minus_env" in doc else "")
+                + ".", ""]
     for f in sorted(results.glob("published_*.json")):
         pub = _load(f)
         docs = {}

@@ -8,8 +8,9 @@ With --mask predicted a learned agent blocks the actions its feasibility head sc
 (agents.learned), instead of the env's exact mask; an action the head lets through that the env rejects ends the
 episode. For each threshold, greedy volume SU of every run on --select-episodes episodes of --select-seed (the
 training runs' own eval seed): the threshold with the highest mean across runs is chosen there. Then, on --seed,
-the env mask and the predicted mask at the default 0.5 and at the chosen threshold, each with its 95 % bootstrap
-interval across runs, and the chosen threshold's difference to the env mask.
+the env mask, the predicted mask at the default 0.5 and at the chosen threshold, and the chosen threshold with the
+bin's lid checked by arithmetic (``predicted-lid``), each with its 95 % bootstrap interval across runs, and the
+differences of the chosen-threshold rows to the env mask.
 """
 from __future__ import annotations
 
@@ -67,20 +68,23 @@ def main(argv=None) -> int:
         select[t] = [sum(s) / len(s) for s in per]
         print(f"threshold {t}: {', '.join(f'{100 * v:.2f}' for v in select[t])} % (select seed)", file=sys.stderr, flush=True)
     chosen = max(a.thresholds, key=lambda t: (sum(select[t]) / len(runs), -t))
-    rows = {"env": ("env", 0.5), "predicted@0.5": ("predicted", 0.5), f"predicted@{chosen}": ("predicted", chosen)}
+    rows = {"env": ("env", 0.5), "predicted@0.5": ("predicted", 0.5), f"predicted@{chosen}": ("predicted", chosen),
+            f"predicted-lid@{chosen}": ("predicted-lid", chosen)}
     per_seed = {k: [_su(ag, bs, rs.rules, m, t, a.episodes, a.seed) for ag in agents] for k, (m, t) in rows.items()}
     report = {k: seed_interval(v).as_dict() for k, v in per_seed.items()}
     diff = difference_interval(per_seed[f"predicted@{chosen}"], per_seed["env"]).as_dict()
+    diff_lid = difference_interval(per_seed[f"predicted-lid@{chosen}"], per_seed["env"]).as_dict()
     out = {"command": "python -m eval.threshold " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "rules": a.rules, "runs": runs, "select_seed": a.select_seed, "select_episodes": a.select_episodes,
            "select_mean_su": {str(t): sum(v) / len(v) for t, v in select.items()}, "chosen": chosen,
            "seed": a.seed, "episodes": a.episodes, "report": report, "chosen_minus_env": diff,
+           "chosen_lid_minus_env": diff_lid,
            "wall_s": round(time.perf_counter() - t0, 1)}
     if a.out:
         from agents.atomic import atomic_json
 
         atomic_json(out, a.out)
-    print(json.dumps({k: out[k] for k in ("chosen", "report", "chosen_minus_env")}))
+    print(json.dumps({k: out[k] for k in ("chosen", "report", "chosen_minus_env", "chosen_lid_minus_env")}))
     return 0
 
 

@@ -59,6 +59,37 @@ def test_predicted_mask_mode_uses_the_feasibility_head(tmp_path):
     assert ins[0].sum(0)[0] == 7 and ins[0].sum(1)[0] == 15 and ins[1].sum(0)[0] == 15 and ins[1].sum(1)[0] == 7
 
 
+def test_under_lid_is_the_bins_height_by_arithmetic():
+    """A placement is under the lid where the footprint's highest cell plus the box's height is at most H; the
+    same as the env mask's height test, and False past the walls."""
+    from agents.grid import feasibility_mask
+
+    hm = torch.zeros(1, 20, 20, dtype=torch.long)
+    hm[0, 5, 5] = 15  # one tall cell: a 4-high box whose footprint covers it would reach 19 (fits), 6-high 21 (not)
+    lid4 = learned.under_lid(hm, torch.tensor([[3, 2, 4]]), 20).reshape(2, 20, 20)
+    lid6 = learned.under_lid(hm, torch.tensor([[3, 2, 6]]), 20).reshape(2, 20, 20)
+    assert bool(lid4[0, 3:6, 4:6].all()) and not bool(lid6[0, 3:6, 4:6].any())  # r = 0 footprints 3 x 2 over (5, 5)
+    assert int((~lid6[0, :18, :19]).sum()) == 3 * 2 and not bool(lid6[0, 18:].any())  # only those, and the walls
+    full = feasibility_mask(hm, torch.tensor([[3, 2, 6]]), 20, 1e-6).reshape(2, 20, 20)  # ~no support test: height, walls
+    assert torch.equal(full, lid6)
+
+
+def test_predicted_lid_mode_never_picks_a_box_over_the_lid(tmp_path):
+    """mask_mode predicted-lid: the head's allowed set cut by under_lid; on stacks near the top the pick stays under."""
+    agent = learned.load_agent("env1", "ppo", checkpoint=fake_checkpoint(tmp_path / "a.pt", kind="ppo"),
+                               mask_mode="predicted-lid")
+    g = torch.Generator().manual_seed(0)
+    hm = torch.randint(10, 19, (6, 20, 20), generator=g)
+    box = torch.tensor([[4, 4, 3], [2, 6, 5], [6, 2, 2], [3, 3, 8], [5, 5, 1], [2, 2, 4]])
+    lid = learned.under_lid(hm, box, 20)
+    act = agent.act(hm, box)
+    flat = act[:, 0] * 400 + act[:, 1] * 20 + act[:, 2]
+    has = lid.any(1)
+    assert bool(lid[torch.arange(6), flat][has].all())
+    allowed = (agent.feasibility(hm, box) > 0.5) & lid
+    assert bool(allowed[torch.arange(6), flat][allowed.any(1)].all())
+
+
 def test_export_writes_small_checkpoint_and_card(tmp_path):
     src = fake_checkpoint(tmp_path / "run.pt")
     card = learned.export(str(src), str(tmp_path / "env1_student.pt"), "python -m agents.train ...", episodes=8, seed=1)
