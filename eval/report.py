@@ -149,15 +149,14 @@ def render(results: Path = RESULTS) -> str:
         out += ["## Training on a Ray cluster", "", f"`{doc['command']}`", "",
                 "Two Ray nodes on this machine (half of its cores each, loopback only) against one process; "
                 "speed-up: Ray against direct.", "", bench_train.markdown(doc)]
-    f = results / "bench_workers.json"
-    if f.is_file():
+    for f in sorted(results.glob("bench_workers*.json")):
         doc = _load(f)
         w = doc["workers"]
         walls = {k: v if isinstance(v, list) else [v] for k, v in doc["wall_s"].items()}  # one run: a number
         speedups = doc.get("speedups", [doc["speedup"]])
         rows = "\n".join(f"| {i + 1} | {a} | {b} | {r:.2f} |" for i, (a, b, r) in enumerate(zip(walls["1"], walls[str(w)], speedups)))
         slow = doc.get("episode_slowdown")
-        out += ["## Main job in worker processes", "", f"`{doc['command']}`", "",
+        out += [f"## Main job in worker processes: {doc['episodes']} episodes per policy", "", f"`{doc['command']}`", "",
                 f"`python -m eval.real_sim {' '.join(doc['args'])}` with {doc['episodes']} episodes per policy on "
                 f"{doc['cpus']} cores (1-min load average before the runs: {doc['load_before']}), `--workers 1` and "
                 f"`--workers {w}` alternating:", "",

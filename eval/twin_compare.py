@@ -25,7 +25,12 @@ import numpy as np
 
 EPISODES = ("boxes", "rules", "seed", "max_boxes")  # what fixes the box sequences: shared with a --reference cell
 SAME = ("boxes", "rules", "seed", "noise", "profile", "anchor_mm", "opening", "frames", "max_boxes", "lookahead", "buffer",
-        "calibration", "calibration_error", "track_bin")
+        "calibration", "calibration_error", "track_bin", "region_mm")
+UNSET = {"region_mm": 0.0}  # what a key means in a JSON written before it existed
+
+
+def _cell(doc: dict, k: str):
+    return doc.get(k, UNSET.get(k))
 
 
 class CompareError(ValueError):
@@ -64,7 +69,7 @@ def _reference(spec: str, doc: dict, eps: np.ndarray) -> tuple[np.ndarray, list[
     missing = [int(e) for e in eps if int(e) not in at]
     if missing:
         raise CompareError(f"{path} lacks episodes {missing}: run the reference on at least the compared episodes")
-    return np.array([at[int(e)] for e in eps]), [k for k in SAME if ref.get(k) != doc.get(k)]
+    return np.array([at[int(e)] for e in eps]), [k for k in SAME if _cell(ref, k) != _cell(doc, k)]
 
 
 def compare(base: str, seeds: list[str], label: str = "", reference: list[str] | None = None) -> dict:
@@ -75,7 +80,7 @@ def compare(base: str, seeds: list[str], label: str = "", reference: list[str] |
     rows = []
     for spec in seeds:
         path, doc, pol = _load(spec)
-        diff = {k: (doc.get(k), bdoc.get(k)) for k in SAME if doc.get(k) != bdoc.get(k)}
+        diff = {k: (_cell(doc, k), _cell(bdoc, k)) for k in SAME if _cell(doc, k) != _cell(bdoc, k)}
         if diff:
             raise CompareError(f"{path} differs from {bpath} in {diff}: compare runs of the same cell and episodes")
         ep, ex, gr = _episodes(doc, pol)
@@ -88,7 +93,7 @@ def compare(base: str, seeds: list[str], label: str = "", reference: list[str] |
     iv = lambda per_seed: seed_interval([np.asarray(v) / 100 for v in per_seed]).as_dict()  # noqa: E731
     doc = {
         "command": "python -m eval.twin_compare " + " ".join(sys.argv[1:]), "label": label,
-        "cell": {k: bdoc.get(k) for k in SAME}, "episodes": len(b_ep),
+        "cell": {k: _cell(bdoc, k) for k in SAME}, "episodes": len(b_ep),
         "base": {"file": bpath, "policy": bpol, "checkpoint": bdoc.get("agents", {}).get(bpol, {}).get("checkpoint"),
                  "exec_su": float(b_exec.mean()), "grid_su": float(b_grid.mean()), "loss": float((b_grid - b_exec).mean())},
         "seeds": [{"file": r["file"], "policy": r["policy"], "checkpoint": r["checkpoint"], "exec_su": float(r["exec_su"].mean()),

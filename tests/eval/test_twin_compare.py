@@ -42,6 +42,11 @@ def test_refuses_other_cells_and_episodes(tmp_path, capsys):
         twin_compare.compare(base, [drift, drift])
     with pytest.raises(twin_compare.CompareError, match="episodes"):
         twin_compare.compare(base, [short, short])
+    region = _doc(tmp_path / "r.json", "ppo", [40, 50], [45, 50], region_mm=10.0)
+    with pytest.raises(twin_compare.CompareError, match="region_mm"):
+        twin_compare.compare(base, [region, region])
+    unset = _doc(tmp_path / "u.json", "ppo", [40, 50], [45, 50], region_mm=0.0)  # a file from before the key: off
+    assert twin_compare.compare(base, [unset, unset])["cell"]["region_mm"] == 0.0
     assert twin_compare.main(["--base", base, "--seeds", f"{tmp_path}/b.json:nope", base]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "no policy 'nope'" in err and "\n" not in err
