@@ -99,6 +99,7 @@ def run(args) -> dict:
         for ck, sw in members:
             per_point, sdoc = sweep_episodes(sw, ck)
             meta = {k: sdoc.get(k) for k in ("boxes", "rules", "seed", "episodes", "frames", "profile", "anchor_mm", "opening")}
+            meta["region_mm"] = sdoc.get("region_mm", 0.0)  # sweeps written before the key ran without it
             if sweep_meta is None:
                 sweep_meta = {**meta, "command": sdoc.get("command")}
             elif meta != {k: sweep_meta[k] for k in meta}:

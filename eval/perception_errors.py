@@ -127,7 +127,8 @@ def main(argv=None) -> int:
     doc.setdefault("models", {})[args.name] = {
         "source": {"command": "python -m eval.perception_errors " + " ".join(argv), "git_commit": git_commit(),
                    "boxes": setup.grid_set.name, "noise": setup.noise_name, "frames": setup.frames,
-                   "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "opening": setup.opening,
+                   "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm,
+                   "opening": setup.opening,
                    "policies": names, "episodes": args.episodes, "frames_seen": frames},
         "levels": list(LEVELS),
         "classes": {c: {"cells": int(counts[i].sum()), "counts": counts[i].tolist(), "probs": list(model.probs[i])}
