@@ -253,13 +253,19 @@ def zhao2021_ok(z: torch.Tensor, count: torch.Tensor, area: torch.Tensor, corner
                         | (top & (sc == 4) & (count * 2 > area)))
 
 
+def within_bin(stats: FootprintStats, boxes: torch.Tensor, bin_height: int) -> torch.Tensor:
+    """Placements inside the bin's walls whose box stays under its lid: bool [B, 2, W, L], the footprint's resting
+    height plus the box's height <= bin_height (cells). The geometric part of every rule set's mask."""
+    d = boxes[:, 2].to(torch.int16)[:, None, None, None]
+    return stats.inside & (stats.z.to(torch.int16) + d <= bin_height)
+
+
 def mask_from_stats(stats: FootprintStats, boxes: torch.Tensor, bin_height: int, support: "GridRules | float",
                     heightmaps: torch.Tensor | None = None) -> torch.Tensor:
     """Feasible placements from footprint statistics. heightmaps: needed by ``feasibility="zhao2021"``."""
     rules = as_rules(support)
     fp = footprints(boxes)
-    d = boxes[:, 2].to(torch.int16)[:, None, None, None]
-    ok = stats.inside & (stats.z.to(torch.int16) + d <= bin_height)
+    ok = within_bin(stats, boxes, bin_height)
     if rules.feasibility == "support":
         area = (fp[..., 0] * fp[..., 1]).to(torch.float64)  # [B, 2]
         need = torch.ceil(area * rules.support - 1e-9).to(torch.int16)[..., None, None]  # count may be uint8: int16

@@ -63,11 +63,9 @@ def resolve_shipped(env: str, name: str, rules: str = "literal", directory: Path
 def under_lid(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int) -> torch.Tensor:
     """Placements whose box stays under the bin's height: bool [B, 2*W*L], the footprint's highest cell plus the
     box's height <= bin_height (all in cells). Footprints past the bin's walls are False."""
-    from agents.grid import footprint_stats, inside_bin
+    from agents.grid import footprint_stats, within_bin
 
-    W, L = heightmaps.shape[1:]
-    z = footprint_stats(heightmaps, boxes).z
-    return ((z + boxes[:, 2, None, None, None] <= bin_height) & inside_bin(boxes, W, L)).flatten(1)
+    return within_bin(footprint_stats(heightmaps, boxes), boxes, bin_height).flatten(1)
 
 
 class LearnedAgent:
@@ -115,12 +113,8 @@ class LearnedAgent:
         W, L, _ = self.bin_size
         logits, feas = self.actor(heightmaps.to(self.device), boxes.to(self.device))
         if self.mask_mode in ("predicted", "predicted-lid"):
-            allowed = self.predicted_allowed(boxes, feas, rotation)
-            if self.mask_mode == "predicted-lid":  # where the head allows nothing under the lid: all under it
-                lid = under_lid(heightmaps.to(self.device), boxes.to(self.device), self.bin_size[2])
-                allowed = allowed & lid
-                none = ~allowed.any(1)
-                allowed[none] = lid[none]
+            lid = self.mask_mode == "predicted-lid"
+            allowed = self.predicted_allowed(boxes, feas, rotation, heightmaps if lid else None)
         else:
             if mask is None:
                 raise ValueError("act() needs the feasibility mask with mask_mode='env'")
@@ -140,19 +134,23 @@ class LearnedAgent:
         hm, bx = heightmaps.to(self.device), boxes.to(self.device)
         return restrict_actions(allowed.reshape(-1, 2, W, L), hm, bx, footprint_stats(hm, bx).z, self.actions).flatten(1)
 
-    def predicted_allowed(self, boxes: torch.Tensor, feas: torch.Tensor, rotation: bool = True) -> torch.Tensor:
+    def predicted_allowed(self, boxes: torch.Tensor, feas: torch.Tensor, rotation: bool = True,
+                          heightmaps: torch.Tensor | None = None) -> torch.Tensor:
         """The actions the feasibility head allows, bool [B, 2*W*L]: P(feasible) > feas_threshold among the placements
-        inside the bin (r = 0 only without rotation). The head blocks what depends on the heights, the bin's geometry
-        bounds the action space; where the head allows nothing, every placement inside the bin (the plain policy)."""
+        the bin's geometry admits (r = 0 only without rotation). The geometry is the walls (a footprint inside the
+        bin), and with ``heightmaps`` the lid too (``under_lid``); the head blocks the rest. Where the head allows
+        nothing, every placement the geometry admits (the plain policy)."""
         from agents.grid import inside_bin
 
-        W, L, _ = self.bin_size
-        inside = inside_bin(boxes.to(self.device), W, L).flatten(1)
+        W, L, H = self.bin_size
+        boxes = boxes.to(self.device)
+        geometry = (inside_bin(boxes, W, L).flatten(1) if heightmaps is None
+                    else under_lid(heightmaps.to(self.device), boxes, H))
         if not rotation:
-            inside[:, W * L:] = False
-        allowed = (torch.sigmoid(feas) > self.feas_threshold) & inside
+            geometry[:, W * L:] = False
+        allowed = (torch.sigmoid(feas) > self.feas_threshold) & geometry
         none = ~allowed.any(1)
-        allowed[none] = inside[none]
+        allowed[none] = geometry[none]
         return allowed
 
     def __call__(self, *a):

@@ -45,15 +45,15 @@ class Causes:
         self.counts = {"lid": 0, "support": 0}
 
     def __call__(self, batch):
-        from agents.grid import footprint_stats
+        from agents.learned import under_lid
 
         a = self.policy(batch)
         r, x, y = a[:, 0], a[:, 1], a[:, 2]
         b = torch.arange(len(a))
         bad = ~batch.mask[b, r, x, y] & batch.mask.flatten(1).any(1)
         if bad.any():
-            z = footprint_stats(batch.heightmap, batch.box).z[b, r, x, y]
-            lid = z + batch.box[:, 2] > self.H
+            W, L = batch.heightmap.shape[1:]
+            lid = ~under_lid(batch.heightmap, batch.box, self.H)[b, (r * W + x) * L + y]
             self.counts["lid"] += int((bad & lid).sum())
             self.counts["support"] += int((bad & ~lid).sum())
         return a
