@@ -12,6 +12,9 @@ The actor is ActorNet (policy + feasibility heads); the env's action mask masks 
 training, and the feasibility head learns that mask as an auxiliary task (BCE). Reward is the
 normalised volume, so an episode's return is its space utilisation (SU).
 
+--learners N trains the same nets in N data-parallel processes (agents.learners: each plays num_envs / N envs,
+gradients averaged every minibatch); with --threads 1 each, the fastest setting on a 2-core CPU.
+
 Outputs under --run-dir: checkpoint.pt (atomic, every --ckpt-every iterations, at the end and on
 SIGTERM/SIGINT), logs/<exp>/scalars/*.csv (TorchRL CSVLogger). --resume continues from checkpoint.pt.
 Exit status: 0 when the run reached --total-steps or --max-wall-s; 128 + the signal number (143 for SIGTERM,
@@ -102,6 +105,7 @@ class Args:
     device: str = "cpu"  # cpu | cuda
     backend: str = "direct"  # TorchRL Collector backend: direct | process | ray
     num_collectors: int = 1  # worker processes (process) or Ray actors (ray)
+    learners: int = 1  # data-parallel learner processes (agents.learners): each collects num_envs / N envs and steps on minibatch / N samples, gradients averaged over them
     ray_address: str = "local"  # ray: "local" (a private instance on this machine) or host:port of a running cluster's head
     collector_cpus: float = 1.0  # ray: CPUs each collector actor asks for (fractions allowed), checked before the run
     eval_every: int = 10  # iterations between greedy evaluations (0: never)
@@ -212,7 +216,17 @@ def parse_args(argv=None) -> Args:
         p.error("--lr-end is the end of a schedule; add --lr-schedule linear or drop the flag")
     if args.threads < 0:
         p.error(f"--threads {args.threads}: give a count >= 1, or 0 for one per core")
-    args.threads = args.threads or os.cpu_count() or 1
+    if args.learners < 1:
+        p.error(f"--learners {args.learners}: give at least 1")
+    if args.learners > 1:
+        if args.backend != "direct" or args.device != "cpu":
+            p.error(f"--learners {args.learners} runs data-parallel processes on the CPU with --backend direct; "
+                    f"drop --learners or use --backend direct --device cpu")
+        odd = [f"--{k.replace('_', '-')} {getattr(args, k)}" for k in ("num_envs", "minibatch")
+               if getattr(args, k) % args.learners]
+        if odd:
+            p.error(f"{' and '.join(odd)}: not divisible by --learners {args.learners}, which split them evenly")
+    args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.learners)
     if args.bf16 is None:
         args.bf16 = args.device.startswith("cuda") or cpu_has_bf16()
     if args.feas_focus < 0:
@@ -493,9 +507,13 @@ def _net_flags(nets: dict, args: Args, keys: tuple) -> tuple[dict, str]:
 
 
 # ---------------------------------------------------------------- main loop
-def train(args: Args, env_factory=None) -> dict:
+def train(args: Args, env_factory=None, group=None) -> dict:
     """Train as `args` says. env_factory: `env_factory(seed) -> EnvBase` with the grid env's keys and specs, batch
-    [num_envs], to collect in instead of the grid (twin.finetune passes the placement-level twin); None: the grid."""
+    [num_envs], to collect in instead of the grid (twin.finetune passes the placement-level twin); None: the grid.
+    group: this process's agents.learners.Learners (--learners > 1); None: one process."""
+    from agents.learners import Learners
+
+    group = group or Learners.solo()
     torch.set_num_threads(args.threads)
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -565,7 +583,8 @@ def train(args: Args, env_factory=None) -> dict:
     action_spec = probe_env.action_spec
     probe_env.close()
     if args.algo == "teacher":
-        policy = TensorDictModule(HeuristicPolicy(bin_size, args.max_shift, grid_rules(args), args.seed + state["step"],
+        policy = TensorDictModule(HeuristicPolicy(bin_size, args.max_shift, grid_rules(args),
+                                                  args.seed + state["step"] + group.seed_offset(),
                                                        args.shift_min, args.noise_mode),
                                   in_keys=["heightmap", "box", "action_mask"], out_keys=["action"])
         params = list(critic_net.parameters())
@@ -579,17 +598,27 @@ def train(args: Args, env_factory=None) -> dict:
     if args.algo == "teacher":
         td_target = TDLambdaEstimator(gamma=args.gamma, lmbda=args.lmbda, value_network=critic, deactivate_vmap=True)
     optim = torch.optim.Adam(params, lr=args.lr, eps=1e-5)
+    group.broadcast_(params)  # every learner starts from rank 0's nets
     if resumed is not None:
         optim.load_state_dict(resumed["optim"])
-        torch.set_rng_state(resumed["rng"]["torch"])
+        ranks = [resumed["rng"]["torch"], *resumed["rng"].get("learners", [])]
+        if group.rank < len(ranks):
+            torch.set_rng_state(ranks[group.rank])
+        else:  # resumed with more learners than the run had
+            torch.manual_seed(args.seed + group.seed_offset() + state["step"])
+    elif not group.main:
+        torch.manual_seed(args.seed + group.seed_offset())
 
     # A resumed run re-seeds its envs past the step it reached, so it does not replay episodes.
-    env_seed = args.seed + 7919 * state["step"]
-    env_fn = (partial(make_env, args.env, grid_rules(args), args.num_envs, env_seed, args.device, args.actions, args.perturb,
+    # Each learner plays its share of the envs with seeds of its own.
+    env_seed = args.seed + 7919 * state["step"] + group.seed_offset()
+    num_envs = args.num_envs // group.world
+    minibatch = args.minibatch // group.world
+    env_fn = (partial(make_env, args.env, grid_rules(args), num_envs, env_seed, args.device, args.actions, args.perturb,
                       args.perturb_redraw)
               if env_factory is None
               else partial(env_factory, env_seed))
-    frames_per_batch = args.num_envs * args.rollout_len * args.num_collectors
+    frames_per_batch = num_envs * args.rollout_len * args.num_collectors
     ckw = dict(frames_per_batch=frames_per_batch, total_frames=-1, device=args.device,
                auto_register_policy_transforms=False)
     if args.algo == "teacher":
@@ -618,13 +647,15 @@ def train(args: Args, env_factory=None) -> dict:
         push = collector.update_policy_weights_
 
     exp = "logs"
-    if args.init_continue and init_logs is not None and not (run_dir / exp).exists():
-        shutil.copytree(init_logs, run_dir / exp)  # the curve goes on from the checkpoint's own logs
-    if resumed is not None or args.init_continue:
-        truncate_logs(run_dir / exp, state["step"])
-    logger = CSVLogger(exp_name=exp, log_dir=str(run_dir))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
+    logger = None
+    if group.main:  # rank 0 keeps the run folder
+        if args.init_continue and init_logs is not None and not (run_dir / exp).exists():
+            shutil.copytree(init_logs, run_dir / exp)  # the curve goes on from the checkpoint's own logs
+        if resumed is not None or args.init_continue:
+            truncate_logs(run_dir / exp, state["step"])
+        logger = CSVLogger(exp_name=exp, log_dir=str(run_dir))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
     tracker = EpisodeTracker()
     stop = {"flag": False}
 
@@ -635,17 +666,23 @@ def train(args: Args, env_factory=None) -> dict:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
 
     def save():
+        """Every learner calls it at the same iteration: the nets are compared across ranks, rank 0 writes."""
+        group.check_in_sync(params)
+        rngs = group.gather(torch.get_rng_state())
+        if not group.main:
+            return
         ck = {
             "format": CKPT_FORMAT, "kind": args.algo, "env": Path(args.env).stem if args.env in ("env1", "env2", "env2r") else args.env,
             "rules": args.rules, "bin_size": list(bin_size), "nets": net_config(actor_net if actor else None, critic_net),
             "critic": critic_net.state_dict(), "actor": actor_net.state_dict() if actor is not None else None,
-            "optim": optim.state_dict(), "rng": {"torch": torch.get_rng_state()}, "args": dataclasses.asdict(args),
+            "optim": optim.state_dict(), "rng": {"torch": rngs[0], **({"learners": rngs[1:]} if len(rngs) > 1 else {})},
+            "args": dataclasses.asdict(args),
             "git_commit": git_commit(), "device": args.device, "teacher": args.teacher or None, **state,
         }
         atomic_save(ck, ckpt_path)
 
     bar = None
-    if args.progress:
+    if args.progress and group.main:
         from tqdm import tqdm
 
         bar = tqdm(total=args.total_steps, initial=state["step"], unit="step", dynamic_ncols=True, desc=args.algo)
@@ -662,12 +699,12 @@ def train(args: Args, env_factory=None) -> dict:
                 break
             data = data.to(args.device)
             stage = {"collect": time.perf_counter() - t0}
-            n = data.numel()
+            n = data.numel() * group.world
             sus = tracker(data)
             metrics = {}
             lr = scheduled_lr(args, state["step"], state["lr_start_step"])
-            for group in optim.param_groups:
-                group["lr"] = lr
+            for pg in optim.param_groups:
+                pg["lr"] = lr
             metrics["train/lr"] = lr
             t0 = time.perf_counter()
             if args.algo == "teacher":
@@ -676,12 +713,13 @@ def train(args: Args, env_factory=None) -> dict:
                 stage["advantage"] = time.perf_counter() - t0
                 flat = data.reshape(-1)
                 for _ in range(args.epochs):
-                    for idx in torch.randperm(flat.numel(), device=args.device).split(args.minibatch):
+                    for idx in torch.randperm(flat.numel(), device=args.device).split(minibatch):
                         mb = flat[idx]
                         v = critic_net(mb["heightmap"], mb["box"])
                         loss = nn.functional.mse_loss(v, mb["value_target"])
                         optim.zero_grad(set_to_none=True)
                         loss.backward()
+                        group.average_grads_(params)
                         nn.utils.clip_grad_norm_(params, args.max_grad_norm)
                         optim.step()
                 with torch.no_grad():
@@ -697,12 +735,13 @@ def train(args: Args, env_factory=None) -> dict:
                 sums = {}
                 k = 0
                 for _ in range(args.epochs):
-                    for idx in torch.randperm(flat.numel(), device=args.device).split(args.minibatch):
+                    for idx in torch.randperm(flat.numel(), device=args.device).split(minibatch):
                         out = loss_module(flat[idx])
                         loss = (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                                 + args.feas_coef * out["loss_feasibility"] + args.inf_coef * out["loss_infeasible"])
                         optim.zero_grad(set_to_none=True)
                         loss.backward()
+                        group.average_grads_(params)
                         nn.utils.clip_grad_norm_(params, args.max_grad_norm)
                         optim.step()
                         for key in ("loss_objective", "loss_critic", "loss_feasibility", "loss_infeasible", "entropy", "kl_approx",
@@ -720,6 +759,12 @@ def train(args: Args, env_factory=None) -> dict:
                 if args.backend == "ray":
                     metrics["ray/actors_verified"] = checked
             stage["update"] = time.perf_counter() - t0 - stage["advantage"]
+            su_sum, su_n = float(sum(sus)), len(sus)
+            if group.world > 1:  # the learners' mean of each loss metric, and every learner's finished episodes
+                keys = sorted(k for k in metrics if k.startswith(("loss/", "policy/", "feasibility/", "critic/")))
+                tot = group.sum([metrics[k] for k in keys] + [su_sum, su_n])
+                metrics.update({k: v / group.world for k, v in zip(keys, tot)})
+                su_sum, su_n = tot[-2], int(tot[-1])
 
             now = time.perf_counter()
             dt = now - t_last
@@ -728,27 +773,33 @@ def train(args: Args, env_factory=None) -> dict:
             state["iteration"] += 1
             state["wall_s"] += dt
             it_ckpt += 1
-            if sus:
-                metrics["train/su"] = float(np.mean(sus))
-                metrics["train/episodes"] = len(sus)
+            if su_n:
+                metrics["train/su"] = su_sum / su_n
+                metrics["train/episodes"] = su_n
             metrics["time/wall_s"] = state["wall_s"]
             metrics["time/steps_per_s"] = n / max(dt, 1e-9)
             for key, val in stage.items():
                 state["stage_s"][key] = state["stage_s"].get(key, 0.0) + val
                 metrics[f"time/{key}_s"] = val
-            if actor is not None and args.eval_every and state["iteration"] % args.eval_every == 0:
+            if group.main and actor is not None and args.eval_every and state["iteration"] % args.eval_every == 0:
                 su = evaluate(actor, args, args.eval_episodes, args.eval_seed)
                 state["eval_su"] = su
                 state["best_eval_su"] = su if state["best_eval_su"] is None else max(su, state["best_eval_su"])
                 metrics["eval/su"] = su
-            for key, val in metrics.items():
+            for key, val in metrics.items() if logger is not None else ():
                 logger.log_scalar(key, val, step=state["step"])
             if bar is not None:
                 bar.update(n)
                 bar.set_postfix({k.split("/")[-1]: f"{v:.3f}" for k, v in metrics.items() if k in ("train/su", "eval/su", "loss/critic")})
             done = state["step"] >= args.total_steps or (args.max_wall_s and state["wall_s"] >= args.max_wall_s) or stop["flag"]
+            if group.world > 1:  # one learner's signal or rank 0's wall budget stops them all at this iteration
+                sig, done = group.max([stop.get("signal", 0), float(done)])
+                if sig:
+                    stop.update(flag=True, signal=int(sig))
             if it_ckpt >= args.ckpt_every or done:
                 save()
+                if group.world > 1 and logger is not None:
+                    logger.log_scalar("learners/verified", group.world, step=state["step"])
                 it_ckpt = 0
             if done:
                 break
@@ -790,14 +841,36 @@ def _next_batch(batches, backend: str, save):
                               "the checkpoint holds the iterations done, continue with --resume") from None
 
 
+def _train_rank(group, args: Args, env_factory):
+    """A spawned learner rank's work (agents.learners.run_rank)."""
+    train(args, env_factory=env_factory, group=group)
+
+
 def run_main(args: Args, env_factory=None):
+    from agents.learners import Learners, LearnersError, run_rank
     from agents.ray_backend import RayBackendError
 
+    if args.learners > 1 and env_factory is not None:
+        raise SystemExit("error: --learners splits the grid env across processes; train the twin with --learners 1")
+    group = Learners.start(args.learners, run_rank, _train_rank, args, env_factory) if args.learners > 1 else None
+    failed = True
     try:
-        state = train(args, env_factory=env_factory)
-    except (CheckpointError, RayBackendError) as e:
+        state = train(args, env_factory=env_factory, group=group)
+        failed = False
+    except (CheckpointError, RayBackendError, LearnersError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2)
+    except RuntimeError as e:
+        gone = group.failed_ranks() if group is not None else []
+        if not gone:
+            raise
+        print(f"error: learner rank(s) {', '.join(map(str, gone))} failed ({e.__class__.__name__} in rank 0: "
+              f"{str(e).splitlines()[0][:200]}); the last checkpoint holds the iterations done, continue with --resume",
+              file=sys.stderr)
+        raise SystemExit(2)
+    finally:
+        if group is not None:
+            group.close(kill=failed)
     print(json.dumps({"run_dir": args.run_dir, **state}))
     if args.max_wall_s and state["step"] < args.total_steps and "interrupted_by" not in state:
         print(f"agents.train: stopped by --max-wall-s {args.max_wall_s:g} at step {state['step']} of {args.total_steps} "

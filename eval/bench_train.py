@@ -7,7 +7,8 @@ Each configuration is a set of `python -m agents.train` flags. It trains plain P
 costs the same per step) for `--iterations` batches in a subprocess of its own, nothing else running, and the
 figures are read from the run's own per-iteration logs (`time/collect_s`, `time/advantage_s`, `time/update_s`),
 the first iteration dropped as warm-up (allocator, kernel and thread-pool start-up). Greedy evaluation is off, so
-the figure is the training loop alone. The speed-up column is each row against the first configuration of the
+the figure is the training loop alone. With `--learners N` the figures are rank 0's, whose batch holds the
+same frames as one process's, split over the N processes. The speed-up column is each row against the first configuration of the
 same env, measured in the same run.
 """
 from __future__ import annotations
@@ -61,7 +62,7 @@ def measure(env: str, rules: str, flags: str, iterations: int, timeout: float, c
             total = sum(fpb / v for v in _read(run, "steps_per_s")[1:])
             share = None
         return {"env": env, "rules": rules, "flags": flags, "code": str(code) if code else "this checkout",
-                "frames_per_batch": fpb, "threads": a.threads, "bf16": a.bf16, "epochs": a.epochs, "width": a.width,
+                "frames_per_batch": fpb, "learners": a.learners, "threads": a.threads, "bf16": a.bf16, "epochs": a.epochs, "width": a.width,
                 "features": a.features, "arch": a.arch, "iterations_timed": iterations - 1, "steps": n, "seconds": total,
                 "steps_per_s": n / total, "share": share, "process_s": time.perf_counter() - t0}
 
@@ -71,12 +72,12 @@ def markdown(doc: dict) -> str:
     lines = [f"PPO training, rules {doc['rows'][0]['rules']}, {doc['cores']} cores, {doc['iterations'] - 1} timed batches of "
              f"{doc['rows'][0]['frames_per_batch']:,} steps per row (first batch dropped); 1-minute load average before "
              f"the run {doc.get('load_before', float('nan')):.2f}.", "",
-             "| env | configuration | threads | bf16 | epochs | actor | features | env steps/s | speed-up | collect | advantage | update |",
+             "| env | configuration | learners x threads | bf16 | epochs | actor | features | env steps/s | speed-up | collect | advantage | update |",
              "|---|---|---:|---|---:|---|---|---:|---:|---:|---:|---:|"]
     for r in doc["rows"]:
         sh = r["share"] or {}
         cells = " | ".join(f"{sh[k]:.0%}" if k in sh else "—" for k in STAGES)
-        lines.append(f"| {r['env']} | {r['config']} | {r['threads']} | {'on' if r['bf16'] else 'off'} | {r['epochs']} | "
+        lines.append(f"| {r['env']} | {r['config']} | {r.get('learners', 1)} x {r['threads']} | {'on' if r['bf16'] else 'off'} | {r['epochs']} | "
                      f"{r.get('arch', '')} | {r['features']} | {r['steps_per_s']:,.0f} | {r['speedup']:.2f}x | {cells} |")
     return "\n".join(lines) + "\n"
 

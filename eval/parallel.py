@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib
 import multiprocessing
 import os
-import sys
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator
@@ -22,22 +21,10 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Linux: the kernel kills this worker when the process that started it dies (a SIGTERM or kill -9 of the main
-    job would otherwise leave its workers running their episodes to the end)."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import signal
-
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
-    if os.getppid() != parent:  # the parent was already gone before the call
-        os._exit(1)
-
-
 def _init_worker(parent: int, preload: tuple[str, ...] = ()):
-    _die_with_parent(parent)
+    from agents.procs import die_with_parent
+
+    die_with_parent(parent)
     import torch
 
     torch.set_num_threads(1)
