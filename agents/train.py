@@ -13,7 +13,7 @@ training, and the feasibility head learns that mask as an auxiliary task (BCE). 
 normalised volume, so an episode's return is its space utilisation (SU).
 
 --learners N trains the same nets in N data-parallel processes (agents.learners: each plays num_envs / N envs,
-gradients averaged every minibatch); with --threads 1 each, the fastest setting on a 2-core CPU.
+gradients averaged every minibatch), --threads 1 each.
 
 Outputs under --run-dir: checkpoint.pt (atomic, every --ckpt-every iterations, at the end and on
 SIGTERM/SIGINT), logs/<exp>/scalars/*.csv (TorchRL CSVLogger). --resume continues from checkpoint.pt.
@@ -512,8 +512,10 @@ def train(args: Args, env_factory=None, group=None) -> dict:
     [num_envs], to collect in instead of the grid (twin.finetune passes the placement-level twin); None: the grid.
     group: this process's agents.learners.Learners (--learners > 1); None: one process."""
     from agents.learners import Learners
+    from agents.procs import keep_freed_memory
 
     group = group or Learners.solo()
+    keep_freed_memory()  # the loop's tensors reuse the heap instead of faulting in fresh pages (agents.procs)
     torch.set_num_threads(args.threads)
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -851,7 +853,8 @@ def run_main(args: Args, env_factory=None):
     from agents.ray_backend import RayBackendError
 
     if args.learners > 1 and env_factory is not None:
-        raise SystemExit("error: --learners splits the grid env across processes; train the twin with --learners 1")
+        print("error: --learners splits the grid env across processes; train in the twin with --learners 1", file=sys.stderr)
+        raise SystemExit(2)
     group = Learners.start(args.learners, run_rank, _train_rank, args, env_factory) if args.learners > 1 else None
     failed = True
     try:

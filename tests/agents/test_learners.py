@@ -29,18 +29,19 @@ TINY = ["--env", "env1", "--num-envs", "8", "--rollout-len", "8", "--minibatch",
         "--ckpt-every", "1", "--no-progress", "--threads", "1", "--learners", "2"]
 
 
-def test_two_learners_train_as_one_run_and_resume(tmp_path, capsys):
+def test_two_learners_train_as_one_run_and_a_single_process_resumes_it(tmp_path, capsys):
     rd = tmp_path / "r"
     train.main(["ppo", *TINY, "--run-dir", str(rd), "--total-steps", "128"])
     first = train.load_checkpoint(rd / "checkpoint.pt")
     assert first["step"] == 128 and first["args"]["learners"] == 2 and len(first["rng"]["learners"]) == 1
-    train.main(["ppo", *TINY, "--run-dir", str(rd), "--total-steps", "192", "--resume"])
-    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert last["step"] == 192 and last["iteration"] == 3  # 64 frames per iteration: 2 ranks x 4 envs x 8 steps
     rows = [(int(float(s)), float(v)) for s, v in csv.reader(open(rd / "logs/scalars/learners/verified.csv"))]
-    assert rows == [(64, 2.0), (128, 2.0), (192, 2.0)]  # both ranks held the same nets at every checkpoint
+    assert rows == [(64, 2.0), (128, 2.0)]  # both ranks held the same nets at every checkpoint
     episodes = sum(float(v) for _, v in csv.reader(open(rd / "logs/scalars/train/episodes.csv")))
     assert episodes >= 8  # both ranks' finished episodes are counted (env1 episodes are ~10-20 steps)
+    one = TINY[:-2] + ["--learners", "1"]  # the run goes on in this process alone
+    train.main(["ppo", *one, "--run-dir", str(rd), "--total-steps", "192", "--resume"])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["step"] == 192 and last["iteration"] == 3  # 64 frames per iteration, split or not
     ck = train.load_checkpoint(rd / "checkpoint.pt")
     assert not all(torch.equal(first["actor"][k], ck["actor"][k]) for k in ck["actor"])
 
