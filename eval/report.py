@@ -327,7 +327,9 @@ def render(results: Path = RESULTS) -> str:
         sel = ", ".join(f"{t}: {100 * v:.2f}" for t, v in doc["select_mean_su"].items())
         rows = "\n".join(f"| {k} | {fmt_interval(v)} |" for k, v in doc["report"].items())
         d = doc["chosen_minus_env"]
-        out += [f"## Feasibility blocking: {doc['env']}, rules {doc['rules']}", "", f"`{doc['command']}`", "",
+        tag = f.stem.removeprefix(f"threshold_{doc['env']}-{doc['rules']}").strip("-")  # e.g. 240k, focus-F10
+        out += [f"## Feasibility blocking: {doc['env']}, rules {doc['rules']}" + (f" ({tag})" if tag else ""), "",
+                f"`{doc['command']}`", "",
                 f"Chosen on seed {doc['select_seed']} ({doc['select_episodes']} episodes; mean volume SU % per threshold: {sel}): "
                 f"**{doc['chosen']}**. Reported on seed {doc['seed']}, {doc['episodes']} episodes, volume SU % [95 % CI "
                 f"across {len(doc['runs'])} training seeds]:", "",
