@@ -11,3 +11,11 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 
     torch.set_num_threads(1)
 
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "waits: spends most of its wall time waiting on processes it starts (a Ray "
+                                       "cluster); run first, so the other workers fill the idle core")
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: item.get_closest_marker("waits") is None)  # stable: the rest keep their order

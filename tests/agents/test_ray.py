@@ -101,6 +101,7 @@ def test_ray_flags_need_the_ray_backend(capsys):
 
 
 # ------------------------------------------------------------------ a real two-node cluster
+@pytest.mark.waits
 def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_actors(tmp_path):
     require_ray()
     require_namespace()

@@ -3,12 +3,15 @@ loopback-only network namespace; CI requires it with BOXTWIN_REQUIRE_RAY=1)."""
 import json
 import sys
 
+import pytest
+
 from eval import real_sim
 from tests.raycluster import finish, require_namespace, require_ray, start_in_namespace
 
 ARGS = ["--policy", "heuristic", "--episodes", "2", "--max-boxes", "2", "--seed", "3", "--quiet", "--rrd", "none"]
 
 
+@pytest.mark.waits
 def test_episodes_as_ray_tasks_match_one_process(tmp_path):
     require_ray()
     require_namespace()
