@@ -48,6 +48,7 @@ CASES = [
     ("eval.real_sim", ["--calibration-error", "tilt:1", "--sweep", "noise"], "drop one of them"),
     ("agents.train", ["ppo", "--lr-schedule", "cosine"], "--lr-schedule cosine"),
     ("agents.train", ["ppo", "--lr-end", "1e-4"], "--lr-end is the end of a schedule"),
+    ("agents.train", ["ppo", "--learners", "3"], "not divisible by --learners 3"),
     # seeds
     ("eval.grid", ["--seed", "-1"], "seed"),
     ("eval.grid", ["--seed", str(2 ** 64)], "seed"),
