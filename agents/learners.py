@@ -9,8 +9,8 @@ the checkpoint (with every rank's RNG state); ranks 1..N-1 are spawned processes
 a minibatch and an update are those of one process with the same flags; what differs is that PPO's advantage
 normalisation runs over each rank's minibatch share.
 
-    group = Learners.solo()            # one process: every method is a no-op or the identity
-    group = Learners.start(n, args)    # in rank 0, before training: spawns ranks 1..n-1 (run_rank)
+    group = Learners.solo()                          # one process: every method is a no-op or the identity
+    group = Learners.start(n, run_rank, fn, *args)   # rank 0: spawns ranks 1..n-1, each running fn(*args, group=...)
 """
 from __future__ import annotations
 
@@ -54,8 +54,8 @@ class Learners:
     # ------------------------------------------------------------------ start and stop
     @classmethod
     def start(cls, world: int, target: Callable, *target_args) -> "Learners":
-        """Rank 0 of `world` learners: spawn ranks 1..world-1, each running target(rank, world, store, *target_args)
-        (run_rank's signature), then join the group here."""
+        """Rank 0 of `world` learners: spawn ranks 1..world-1, each running target(rank, world, store, parent pid,
+        *target_args) (run_rank's signature), then join the group here."""
         tmp = tempfile.mkdtemp(prefix="boxtwin_learners_")
         store = str(Path(tmp) / "store")
         if sys.platform.startswith("linux"):
@@ -135,29 +135,25 @@ class Learners:
             k = p.numel()
             chunk = flat[off:off + k].view(p.shape)
             if p.grad is None:
-                p.grad = chunk.clone().to(memory_format=torch.preserve_format)
-            else:
-                p.grad.copy_(chunk)
+                p.grad = torch.empty_like(p)  # the parameter's own memory format (channels_last included)
+            p.grad.copy_(chunk)
             off += k
 
     def sum(self, values: list[float]) -> list[float]:
         """Elementwise sum of `values` over the ranks (float64)."""
-        if self.world == 1:
-            return list(values)
-        import torch.distributed as dist
-
-        t = torch.tensor(values, dtype=torch.float64)
-        dist.all_reduce(t)
-        return t.tolist()
+        return self._all_reduce(values, "SUM")
 
     def max(self, values: list[float]) -> list[float]:
         """Elementwise maximum of `values` over the ranks (every rank gets the same answer)."""
+        return self._all_reduce(values, "MAX")
+
+    def _all_reduce(self, values: list[float], op: str) -> list[float]:
         if self.world == 1:
             return [float(v) for v in values]
         import torch.distributed as dist
 
         t = torch.tensor(values, dtype=torch.float64)
-        dist.all_reduce(t, op=dist.ReduceOp.MAX)
+        dist.all_reduce(t, op=getattr(dist.ReduceOp, op))
         return t.tolist()
 
     def gather(self, obj) -> list | None:
@@ -189,7 +185,7 @@ class Learners:
 
 
 def run_rank(rank: int, world: int, store: str, parent: int, fn: Callable, *fn_args) -> None:
-    """The body of a spawned rank: die with rank 0, join the group, fn(group, *fn_args), leave. An error that rank 0
+    """The body of a spawned rank: die with rank 0, join the group, fn(*fn_args, group=group), leave. An error that rank 0
     reports too (a bad checkpoint) ends this rank quietly with status 2; anything else is printed with the rank."""
     from agents.checkpoint import CheckpointError
     from agents.procs import die_with_parent
@@ -198,7 +194,7 @@ def run_rank(rank: int, world: int, store: str, parent: int, fn: Callable, *fn_a
     group = Learners(rank, world)
     group._join(store)
     try:
-        fn(group, *fn_args)
+        fn(*fn_args, group=group)
     except CheckpointError:  # rank 0 meets the same checkpoint and says so
         os._exit(2)
     except Exception as e:  # noqa: BLE001 - the rank ends; rank 0 sees it go

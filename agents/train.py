@@ -587,7 +587,7 @@ def train(args: Args, env_factory=None, group=None) -> dict:
     if args.algo == "teacher":
         policy = TensorDictModule(HeuristicPolicy(bin_size, args.max_shift, grid_rules(args),
                                                   args.seed + state["step"] + group.seed_offset(),
-                                                       args.shift_min, args.noise_mode),
+                                                  args.shift_min, args.noise_mode),
                                   in_keys=["heightmap", "box", "action_mask"], out_keys=["action"])
         params = list(critic_net.parameters())
         actor = None
@@ -788,8 +788,9 @@ def train(args: Args, env_factory=None, group=None) -> dict:
                 state["eval_su"] = su
                 state["best_eval_su"] = su if state["best_eval_su"] is None else max(su, state["best_eval_su"])
                 metrics["eval/su"] = su
-            for key, val in metrics.items() if logger is not None else ():
-                logger.log_scalar(key, val, step=state["step"])
+            if logger is not None:
+                for key, val in metrics.items():
+                    logger.log_scalar(key, val, step=state["step"])
             if bar is not None:
                 bar.update(n)
                 bar.set_postfix({k.split("/")[-1]: f"{v:.3f}" for k, v in metrics.items() if k in ("train/su", "eval/su", "loss/critic")})
@@ -843,11 +844,6 @@ def _next_batch(batches, backend: str, save):
                               "the checkpoint holds the iterations done, continue with --resume") from None
 
 
-def _train_rank(group, args: Args, env_factory):
-    """A spawned learner rank's work (agents.learners.run_rank)."""
-    train(args, env_factory=env_factory, group=group)
-
-
 def run_main(args: Args, env_factory=None):
     from agents.learners import Learners, LearnersError, run_rank
     from agents.ray_backend import RayBackendError
@@ -855,7 +851,7 @@ def run_main(args: Args, env_factory=None):
     if args.learners > 1 and env_factory is not None:
         print("error: --learners splits the grid env across processes; train in the twin with --learners 1", file=sys.stderr)
         raise SystemExit(2)
-    group = Learners.start(args.learners, run_rank, _train_rank, args, env_factory) if args.learners > 1 else None
+    group = Learners.start(args.learners, run_rank, train, args, env_factory) if args.learners > 1 else None
     failed = True
     try:
         state = train(args, env_factory=env_factory, group=group)

@@ -22,7 +22,7 @@ def _grads(net, h, b, y):
     return [p.grad.clone() for p in net.parameters()]
 
 
-def grads_and_sync(group, out: str) -> None:
+def grads_and_sync(out: str, group) -> None:
     """Each rank starts from its own nets, takes rank 0's, averages the gradients of its half of one batch and
     compares them with the whole batch's gradient; then one rank's nets are changed and check_in_sync must fail."""
     from agents.learners import LearnersError

@@ -14,7 +14,7 @@ from tests.agents.learners_ranks import grads_and_sync
 def test_two_ranks_average_to_the_whole_batch_gradient_and_catch_diverged_nets(tmp_path):
     group = Learners.start(2, run_rank, grads_and_sync, str(tmp_path))
     try:
-        grads_and_sync(group, str(tmp_path))
+        grads_and_sync(str(tmp_path), group)
     finally:
         group.close()
     assert group.failed_ranks() == []
