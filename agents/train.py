@@ -498,11 +498,15 @@ def make_loss(actor, critic, args: Args):
 NET_DEFAULTS = {"width": 32, "hidden": 128, "features": "base", "arch": "unet"}
 
 
-def _net_flags(nets: dict, args: Args, keys: tuple) -> tuple[dict, str]:
-    """A checkpoint's net settings `keys` (from its agents.nets.net_config) and the flags that would make this run's
-    nets the same ('' when they are)."""
+def net_settings(nets: dict) -> dict:
+    """A checkpoint's net settings (width, hidden, features, arch) from its `nets` record (agents.nets.net_config)."""
     cfg = {**NET_DEFAULTS, **nets["critic"], **nets.get("actor", {})}
-    cfg = {k: cfg[k] for k in keys}
+    return {k: cfg[k] for k in NET_DEFAULTS}
+
+
+def _net_flags(nets: dict, args: Args, keys: tuple) -> tuple[dict, str]:
+    """A checkpoint's net settings `keys` and the flags that would make this run's nets the same ('' when they are)."""
+    cfg = {k: v for k, v in net_settings(nets).items() if k in keys}
     return cfg, ", ".join(f"--{k} {v}" for k, v in cfg.items() if v != getattr(args, k))
 
 

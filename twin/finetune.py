@@ -5,6 +5,8 @@
         --run-dir runs/finetune/s1 --seed 1 [--boxes env2r] [--noise default] [--profile real] [--anchor MM]
         [--opening on] [--rules literal] [agents.train flags]
 
+The nets take the --init agent's shape (width, hidden, features, arch) unless those flags are given.
+
 The policy sees the perceived heightmap and the mask on it, and is rewarded for the volume that comes to rest in
 the bin (normalised by the bin volume, as on the grid). The cell is the main job's by default (eval.real_sim: the
 `real` profile, the plan anchor at 0.49 of the catalogue's cell, the 2x2 opening). Worker i of n plays the twin
@@ -60,6 +62,15 @@ def main(argv=None) -> int:
     given = {a.split("=")[0] for a in rest if a.startswith("--")}
     extra = [x for k, v in defaults if k not in given for x in (k, v)]
     args = train.parse_args(["ppo", *extra, *rest])
+    if args.init and not args.resume:  # the nets take the starting agent's shape unless the flags say otherwise
+        from agents.checkpoint import CheckpointError, load_checkpoint
+
+        try:
+            nets = load_checkpoint(args.init, args.env)["nets"]
+        except CheckpointError as e:
+            p.error(f"--init: {e}")
+        extra += [x for k, v in train.net_settings(nets).items() if f"--{k}" not in given for x in (f"--{k}", str(v))]
+        args = train.parse_args(["ppo", *extra, *rest])
     if args.num_envs != ours.workers:
         p.error(f"--num-envs {args.num_envs}: in the twin it is the number of workers; pass --workers {args.num_envs}")
     if not args.init and not args.resume:

@@ -13,12 +13,23 @@ def test_a_short_finetune_updates_the_agent_and_saves_a_loadable_checkpoint(tmp_
     ck = torch.load(run / "checkpoint.pt", weights_only=False)
     before = torch.load(init, weights_only=False)
     assert ck["kind"] == "ppo" and ck["step"] == 4 and ck["args"]["init"] == init
+    assert ck["nets"] == before["nets"]  # the nets took the starting agent's shape without net flags
     changed = [k for k in before["actor"] if not torch.equal(before["actor"][k], ck["actor"][k])]
     assert changed  # one PPO update on twin transitions moved the actor
     from agents.learned import load_agent
 
     agent = load_agent("env2", "ppo", checkpoint=str(run / "checkpoint.pt"))
     assert agent.actor is not None
+
+
+def test_net_flags_that_contradict_the_starting_agent_are_refused(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as e:
+        finetune.main(["--init", "agents/checkpoints/env2_student.pt", "--features", "base", "--workers", "1",
+                       "--total-steps", "4", "--run-dir", str(tmp_path / "ft"), "--no-progress"])
+    assert e.value.code == 2 and "pass --features placement" in capsys.readouterr().err
+    assert not (tmp_path / "ft" / "checkpoint.pt").exists()
 
 
 def test_finetune_needs_a_starting_agent(capsys):
