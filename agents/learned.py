@@ -375,6 +375,9 @@ def main(argv=None):
                    help="the training seeds' checkpoints (or run folders) this one was chosen from, recorded in the card; "
                         "eval.tables then reports the learned cells across them")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     for sp in a.seeds or []:
         if not (Path(sp).is_file() or (Path(sp) / "checkpoint.pt").is_file()):
             p.error(f"--seeds {sp}: no checkpoint file or run folder with checkpoint.pt there")

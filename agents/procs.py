@@ -29,8 +29,10 @@ def keep_freed_memory() -> bool:
     to 1 GiB from the heap, not mmap; trim the heap only past 2 GiB free; grow it 256 MiB at a time). A training
     iteration frees and allocates the same large tensors over and over; with glibc's defaults each of them is a
     fresh mmap whose pages fault in again (8,192 Env-2 PPO steps: 4.7M minor page faults and 14 s of system time,
-    against 0.3M and 1.4 s with this; the peak resident memory is the same within 5 %). Process-wide, for the rest of
-    the process's life. Returns whether it applied (False off glibc)."""
+    against 0.3M and 1.4 s with this; the peak resident memory is the same within 5 %); greedy evaluation the same
+    (1000 Env-2 episodes: 2.75M faults, 12 s, against 0.1M, 7 s). agents.train, the evaluators' mains and
+    eval.parallel's workers call it. Process-wide, for the rest of the process's life. Returns whether it applied
+    (False off glibc)."""
     import ctypes
     import platform
 

@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", type=output_path, default=None, help="also write the JSON here (atomically; e.g. docs/results/cap_env2-paper.json)")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.episodes < 1 or a.width < 1 or a.max_children < 1:
         p.error("--episodes, --width and --max-children must be >= 1")
     try:

@@ -157,6 +157,9 @@ def run(args) -> dict:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     try:
         out = run(args)
     except (BoxSetError, ValueError, FileNotFoundError) as e:

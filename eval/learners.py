@@ -216,6 +216,9 @@ def main(argv=None) -> int:
                    help="write one JSON line per episode of every learned and classic row: boxes and decisions (r, x, y, z)")
     p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON and exit")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.markdown:
         doc = json.loads(Path(a.markdown).read_text())
         print(markdown(doc, summarise(doc)), end="")

@@ -100,6 +100,9 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--seed", type=seed, default=10_000, help="episodes' seed (default: the training runs' eval seed)")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.episodes < 1:
         p.error(f"--episodes {a.episodes}: give at least 1")
     from agents.learned import run_checkpoint

@@ -22,9 +22,10 @@ def default_workers() -> int:
 
 
 def _init_worker(parent: int, preload: tuple[str, ...] = ()):
-    from agents.procs import die_with_parent
+    from agents.procs import die_with_parent, keep_freed_memory
 
     die_with_parent(parent)
+    keep_freed_memory()
     import torch
 
     torch.set_num_threads(1)

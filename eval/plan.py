@@ -74,6 +74,9 @@ def main(argv=None) -> int:
     p.add_argument("--horizon", type=positive_int, default=20, help="boxes per sampled future")
     p.add_argument("--out", type=output_path, required=True, help="JSON path (written atomically; resumed); a .md beside it")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     from agents.boxes import BoxSetError, load_box_set
     from agents.learned import CheckpointError, load_agent, run_checkpoint
     from agents.policy import get_ruleset

@@ -176,6 +176,9 @@ def main(argv=None):
     p.add_argument("--save", type=output_path, default=None,
                    help="also write the raw numbers as JSON (atomically; eval.report renders docs/results/tables.json)")
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.episodes < 2:
         p.error(f"--episodes {a.episodes}: need at least 2 for a standard error (the tables use >= 100)")
     if any(not 1 <= k <= 5 for k in a.buffers):

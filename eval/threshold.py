@@ -44,6 +44,9 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=positive_int, default=1000)
     p.add_argument("--out", type=output_path, default=None)
     a = p.parse_args(argv)
+    from agents.procs import keep_freed_memory
+
+    keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     bad = [t for t in a.thresholds if not 0.0 < t < 1.0]
     if bad:
         p.error(f"--thresholds must be in (0, 1), got {bad}")
