@@ -185,12 +185,14 @@ def render(results: Path = RESULTS) -> str:
                     "resets included; timed from the first delivered batch):", "",
                     "| workers | placements | wall s | placements / s | start s |", "|---:|---:|---:|---:|---:|", rows, "",
                     f"Speed-up: {doc['async_speedup']:.2f} x.", ""]
-    f = results / "tables.json"
-    if f.is_file():
+    for f in [results / "tables.json", *sorted(results.glob("tables_*.json"))]:
+        if not f.is_file():
+            continue
         doc = _load(f)
         for r in doc["rulesets"].values():  # JSON keys are strings; the buffer sizes are ints
             r["table2"] = {e: {int(k): v for k, v in t.items()} for e, t in r["table2"].items()}
-        out += ["## Tables I and II: the shipped agents", "", f"`{doc['command']}`", "",
+        mask = doc.get("mask", "env")
+        out += [f"## Tables I and II: the shipped agents{'' if mask == 'env' else f', {mask} mask'}", "", f"`{doc['command']}`", "",
                 "Rule rows: one run of the rule. Learned rows: the three training seeds the shipped agent was chosen from "
                 "(its card's `seeds`), mean across seeds with a 95 % bootstrap interval; a learned cell with mean ± s.e. "
                 "is one agent (no seeds listed). The main job loads the shipped agent (`agents/checkpoints/`).", "",

@@ -6,7 +6,8 @@
 Table I: SU of the heuristic, the noisy heuristic (max shift 3), plain RL (PPO) and H2RL (student),
 plus two classic baselines as references. Table II: H2RL with buffer control, k = 1..5 slots
 (agents.buffer). Every cell runs episodes 0..N-1 of the same seeded box streams (agents.stream),
-greedy actions under the env's feasibility mask. SU is mean +- standard error, in percent, for one agent; where the
+greedy actions under the env's feasibility mask (``--mask predicted`` / ``predicted-lid``: the learned agents'
+feasibility head blocks their actions instead, agents.learned; the rule rows are the same). SU is mean +- standard error, in percent, for one agent; where the
 shipped agent's card lists its training seeds (``seeds``), a learned cell evaluates every seed on the same episodes
 and reports the mean across seeds with a 95 % bootstrap interval, stratified over seeds and episodes
 (agents.stats.seed_interval).
@@ -48,13 +49,13 @@ def _across_seeds(per_seed: list[list[float]]) -> dict:
             "per_seed": [sum(v) / len(v) for v in per_seed]}
 
 
-def _agents(env: str, key: str, path: Path):
+def _agents(env: str, key: str, path: Path, mask: str = "env"):
     """The agents of a learned cell: every training seed the shipped card lists (agents.learned.seed_checkpoints),
-    else the shipped one."""
+    else the shipped one; `mask`: what blocks their infeasible actions (agents.learned.MASK_MODES)."""
     from agents import learned
 
     paths = learned.seed_checkpoints(path) or [path]
-    return [learned.load_agent(env, key, checkpoint=p) for p in paths]
+    return [learned.load_agent(env, key, checkpoint=p, mask_mode=mask) for p in paths]
 
 
 def _ckpt(env: str, key: str, ruleset: str, checkpoint_dir: Path | None):
@@ -65,15 +66,16 @@ def _ckpt(env: str, key: str, ruleset: str, checkpoint_dir: Path | None):
 
 
 def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None, rulesets=("literal",),
-            progress: bool = True, trace=None) -> dict:
+            progress: bool = True, trace=None, mask: str = "env") -> dict:
     """Run every cell under each rule set; learned agents come from `checkpoint_dir` (default: agents/checkpoints).
-    trace: a callable given each Table I episode's record (agents.evaluate's trace) with ``rules`` and ``policy``."""
+    trace: a callable given each Table I episode's record (agents.evaluate's trace) with ``rules`` and ``policy``.
+    mask: env (the env's feasibility mask), predicted or predicted-lid (the learned agents' feasibility head)."""
     from agents.boxes import load_box_set
     from agents.buffer import evaluate_buffer
     from agents.evaluate import tagged
     from agents.policy import evaluate, get_ruleset, make_policy
 
-    res = {"episodes": episodes, "seed": seed, "envs": list(envs), "rulesets": {}, "missing": [], "cards": {}}
+    res = {"episodes": episodes, "seed": seed, "envs": list(envs), "mask": mask, "rulesets": {}, "missing": [], "cards": {}}
     for rsn in rulesets:
         rs = get_ruleset(rsn)
         out = res["rulesets"][rsn] = {"note": rs.note, "su_metric": rs.su_metric, "table1": {}, "table2": {}, "borrowed": []}
@@ -91,7 +93,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                         continue
                     if borrowed:
                         out["borrowed"].append(f"{env}/{key}")
-                    policies = _agents(env, key, path)
+                    policies = _agents(env, key, path, mask)
                     card = path.with_suffix(".json")
                     if card.is_file():
                         res["cards"][path.name] = json.loads(card.read_text())
@@ -112,7 +114,7 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
                     continue
                 t0 = time.perf_counter()
                 per_seed = [evaluate_buffer(agent, bs, k, episodes, seed, rules=rs.rules, su_metric=rs.su_metric)
-                            for agent in _agents(env, "h2rl", path)]
+                            for agent in _agents(env, "h2rl", path, mask)]
                 out["table2"][env][k] = _across_seeds(per_seed) if len(per_seed) > 1 else mean_sem(per_seed[0])
                 if progress:
                     print(f"[tables] {rsn} {env} buffer-{k}: {_fmt(out['table2'][env][k])} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
@@ -121,6 +123,9 @@ def measure(envs, episodes: int, seed: int, buffers, checkpoint_dir: Path | None
 
 def markdown(res: dict) -> str:
     names = {"env1": "Env-1", "env2": "Env-2", "env2r": "Env-2-r"}
+    mask = res.get("mask", "env")
+    how = ("" if mask == "env" else f"; learned rows decide with the `{mask}` mask (the feasibility head blocks their "
+           "actions, not the env's mask)")
     out = []
     for rsn, r in res["rulesets"].items():
         envs = list(r["table1"])
@@ -128,7 +133,7 @@ def markdown(res: dict) -> str:
         out += [f"### Rule set `{rsn}`: {r['note']}", "",
                 f"**Table I** — SU (%, {r['su_metric']}), {res['episodes']} episodes, seed {res['seed']}; one agent: "
                 f"mean ± s.e.; several training seeds: mean across seeds [95 % bootstrap interval]; "
-                f"paper: 100 episodes{dag}.", ""]
+                f"paper: 100 episodes{how}{dag}.", ""]
         out += ["| Method | " + " | ".join(f"{names.get(e, e)} ours | {names.get(e, e)} paper" for e in envs) + " |",
                 "|---" * (1 + 2 * len(envs)) + "|"]
         for key, label in ROWS_I:
@@ -141,7 +146,7 @@ def markdown(res: dict) -> str:
         ks = sorted({k for e in envs for k in r["table2"][e]})
         if ks:
             out += ["", f"**Table II** — H2RL with buffer control, SU (%, {r['su_metric']}), {res['episodes']} episodes, "
-                    f"seed {res['seed']}; k waiting slots + the arriving box = k + 1 candidates{dag}.", ""]
+                    f"seed {res['seed']}; k waiting slots + the arriving box = k + 1 candidates{how}{dag}.", ""]
             out += ["| Env | " + " | ".join(f"Buffer-{k} ours | Buffer-{k} paper" for k in ks) + " |", "|---" * (1 + 2 * len(ks)) + "|"]
             for e in envs:
                 cells = []
@@ -169,6 +174,9 @@ def main(argv=None):
     p.add_argument("--checkpoint-dir", default=None, help="folder with <env>_student.pt / <env>_ppo.pt (default: agents/checkpoints)")
     p.add_argument("--rulesets", nargs="+", default=["literal", "paper"], help="agents.policy.RULESETS names")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+                   help="what blocks the learned agents' infeasible actions: the env's mask or their feasibility head "
+                        "(predicted-lid: the head, and the bin's lid by arithmetic; agents.learned) (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the raw numbers as JSON instead of markdown")
     p.add_argument("--out", type=output_path, default=None, help="also write the markdown to this file (atomically)")
     p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
@@ -206,7 +214,8 @@ def main(argv=None):
 
     try:
         with (JsonLines(a.trace) if a.trace else contextlib.nullcontext()) as tr:
-            res = measure(a.envs, a.episodes, a.seed, a.buffers, ckdir, a.rulesets, trace=tr.write if tr else None)
+            res = measure(a.envs, a.episodes, a.seed, a.buffers, ckdir, a.rulesets, trace=tr.write if tr else None,
+                          mask=a.mask)
     except (CheckpointError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)

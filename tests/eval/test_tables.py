@@ -86,3 +86,22 @@ def test_cells_across_the_seeds_a_card_lists(tmp_path):
     (tmp_path / "env1_student.json").write_text(json.dumps({"seeds": seeds + [str(tmp_path / "gone")]}))
     with pytest.raises(FileNotFoundError, match="gone"):
         tables.measure(["env1"], 2, 0, [], tmp_path, rulesets=("literal",), progress=False)
+
+
+def test_mask_predicted_decides_the_learned_cells_with_the_feasibility_head(tmp_path):
+    from agents import learned
+    from agents.boxes import load_box_set
+    from agents.evaluate import evaluate
+
+    fake_checkpoint(tmp_path / "env1_student.pt", kind="student")
+    fake_checkpoint(tmp_path / "env1_ppo.pt", kind="ppo")
+    env = tables.measure(["env1"], 6, 0, [1], tmp_path, progress=False)
+    pred = tables.measure(["env1"], 6, 0, [1], tmp_path, progress=False, mask="predicted")
+    bs = load_box_set("env1")
+    agent = learned.load_agent("env1", "h2rl", checkpoint=tmp_path / "env1_student.pt", mask_mode="predicted")
+    ref = evaluate(agent, bs, 6).su
+    assert pred["mask"] == "predicted" and env["mask"] == "env"
+    assert pred["rulesets"]["literal"]["table1"]["env1"]["h2rl"][0] == pytest.approx(sum(ref) / 6, abs=1e-12)
+    t_env, t_pred = env["rulesets"]["literal"]["table1"]["env1"], pred["rulesets"]["literal"]["table1"]["env1"]
+    assert t_pred["heuristic"] == t_env["heuristic"] and t_pred["h2rl"] != t_env["h2rl"]  # rules alike, agents not
+    assert "decide with the `predicted` mask" in tables.markdown(pred) and "mask" not in tables.markdown(env).split("Table I")[1].split("\n")[0]
