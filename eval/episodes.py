@@ -61,6 +61,7 @@ class Setup:
     anchor_mm: float = 0.0      # twin.perception.Perception(anchor_m=...): heights this near the plan's level read it; 0 = off
     calibration_error: str = "none"  # --calibration-error: how far perception's T_bin_cam is off the camera's, KIND:AMOUNT
     region_mm: float = 0.0      # twin.perception.Perception(region_m=...): each region of the plan reads as one surface; 0 = off
+    mask: str = "env"           # learned policies: what blocks their infeasible actions (agents.learned.MASK_MODES)
 
 
 def make_perception(setup: Setup):
@@ -96,9 +97,10 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
                 rules_tag = "default"  # no agent trained under this rule set: the literal-rules agent acts
                 print(f"note: no shipped {name} agent for rules {setup.ruleset.name!r}; the literal-rules agent acts "
                       f"(its mask is the {setup.ruleset.name!r} rules')", file=sys.stderr)
-            agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag)
+            agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag,
+                                       mask_mode=setup.mask)
             path = checkpoint or str(learned.shipped_path(env, name, rules_tag))
-            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env,
+            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env, "mask": setup.mask,
                     "borrowed": rules_tag != ("default" if setup.ruleset.name == "literal" else setup.ruleset.name)}
             if setup.lookahead:
                 from agents.lookahead import CriticLookahead
@@ -728,8 +730,9 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "calibration_error", "max_boxes", "buffer",
-               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm", "region_mm")
-RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none", "region_mm": 0.0}  # keys that files written before them lack
+               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm", "region_mm", "mask")
+RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none", "region_mm": 0.0,
+                   "mask": "env"}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -879,7 +882,7 @@ def make_setup(args) -> Setup:
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile,
-                 anchor, error, region)
+                 anchor, error, region, getattr(args, "mask", "env"))
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:
@@ -933,6 +936,10 @@ def check_policies(args, setup: Setup) -> list[str]:
     if setup.buffer and any(n not in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--buffer {setup.buffer}: buffer control needs a learned critic; pass --policy with only "
                            f"{' / '.join(LEARNED_POLICIES)}")
+    if setup.mask != "env" and not any(n in LEARNED_POLICIES for n in names):
+        raise RealSimError(f"--mask {setup.mask} applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
+    if setup.mask != "env" and setup.lookahead:
+        raise RealSimError(f"--lookahead ranks the env mask's feasible placements; drop it or use --mask env (got --mask {setup.mask})")
     if args.checkpoint is not None and not any(n in LEARNED_POLICIES for n in names):
         raise RealSimError(f"--checkpoint applies to learned policies ({', '.join(LEARNED_POLICIES)}); add one to --policy")
     if args.checkpoint is not None:  # a missing file is refused before any worker starts

@@ -93,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception's T_bin_cam off the camera's by a known amount, the camera staying where it is (as a "
                         "--sweep calibration point): shift_x:MM, shift_z:MM, tilt:DEG or yaw:DEG (default: none)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
+    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+                   help="learned policies: what blocks their infeasible actions on the perceived map, the env's mask or "
+                        "their feasibility head (paper section III-C; predicted-lid adds the bin's lid; agents.learned) "
+                        "(default: %(default)s)")
     p.add_argument("--max-boxes", type=int, default=DEFAULT_MAX_BOXES, help="boxes per episode at most (the twin's slot pool)")
     p.add_argument("--rrd", type=_rrd_path, default=None, help=f"rerun recording path; 'none' to skip (default: {DEFAULT_RRD})")
     p.add_argument("--spawn", action="store_true", help="also open the rerun viewer")
@@ -146,7 +150,7 @@ def _run(args, setup, pool) -> dict:
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
-           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "rrd": rrd,
+           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "mask": setup.mask, "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     done = load_partial(args.json, doc) if args.resume else {}
@@ -234,7 +238,8 @@ def main(argv=None) -> int:
           f"seed {doc['seed']}, {doc['episodes']} episodes per policy"
           + (f", calibration off by {doc['calibration_error']}" if doc["calibration_error"] != "none" else "")
           + (f", buffer {doc['buffer']}" if doc["buffer"] else "")
-          + (f", learned policies with lookahead {doc['lookahead']}" if doc["lookahead"] else ""))
+          + (f", learned policies with lookahead {doc['lookahead']}" if doc["lookahead"] else "")
+          + (f", learned policies decide with the {doc['mask']} mask" if doc.get("mask", "env") != "env" else ""))
     print(format_table(doc))
     if doc["rrd"]:
         print(f"wrote {doc['rrd']} (open with: rerun {doc['rrd']})")

@@ -342,3 +342,23 @@ def test_the_main_jobs_runner_on_a_replayed_cell(tmp_path):
     assert res.planned_su == pytest.approx(ep["planned_su"])
     assert all(s.hm_exact != s.hm_exact for s in res.steps)  # nan: a replay knows no true map
     assert rec_path.stat().st_size > 0
+
+
+def test_mask_predicted_reaches_the_learned_agents_and_the_grid_reference():
+    """--mask predicted: the twin's learned agents (and the grid reference beside them) block actions with their
+    feasibility head; the grid reference equals eval.grid's --mask predicted on the same episode."""
+    from agents import learned
+    from agents.policy import evaluate
+    from eval.episodes import build_policy, grid_reference
+
+    args = real_sim.build_parser().parse_args(["--policy", "h2rl", "--mask", "predicted", "--max-boxes", "30",
+                                               "--episodes", "1", "--seed", "0", "--workers", "1"])
+    setup = real_sim.make_setup(args)
+    cache: dict = {}
+    agent = build_policy("h2rl", setup, 0, None, "cpu", cache)
+    assert agent.mask_mode == "predicted" and cache["h2rl"][1]["mask"] == "predicted"
+    ref = grid_reference("h2rl", setup, args, cache)
+    bs = load_box_set("env2r")
+    own = evaluate(learned.load_agent("env2", "h2rl", mask_mode="predicted"), bs, 1, seed=0).su[0]
+    env = evaluate(learned.load_agent("env2", "h2rl"), bs, 1, seed=0).su[0]
+    assert ref["grid_su"] == pytest.approx(100 * own, abs=1e-9) and own != env
