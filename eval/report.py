@@ -209,8 +209,11 @@ def render(results: Path = RESULTS) -> str:
 
         doc = _load(f)
         extra = "".join(f", {k.replace('_', ' ')} {doc[k]}" for k, default in (("lookahead", 0), ("buffer", 0), ("frames", 1),
-                                                                                ("profile", "ideal"), ("noise", "default"))
+                                                                                ("profile", "ideal"), ("noise", "default"),
+                                                                                ("mask", "env"))
                         if doc.get(k, default) != default)
+        own = sorted({Path(a.get("checkpoint", "")).parent.name for a in doc.get("agents", {}).values()} - {"checkpoints", ""})
+        extra += "".join(f", agent {n}" for n in own)  # a checkpoint other than a shipped one
         extra += ", opening on" if doc.get("opening") else ""
         extra += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
         extra += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
