@@ -244,7 +244,8 @@ def render(results: Path = RESULTS) -> str:
         opened += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
         out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
                 + (f", profile {doc['profile']}" if doc["sweep"] != "profile" and doc.get("profile", "ideal") != "ideal" else "")
-                + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else ""),
+                + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else "")
+                + (f", rules {doc['rules']}" if doc.get("rules", "literal") != "literal" else ""),
                 "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
                 f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
                 "perception.", "", "```", sweep_table(doc), "```", ""]
