@@ -25,10 +25,15 @@ def test_a_short_finetune_updates_the_agent_and_saves_a_loadable_checkpoint(tmp_
 def test_net_flags_that_contradict_the_starting_agent_are_refused(tmp_path, capsys):
     import pytest
 
+    from agents.train import net_settings
+
+    init = "agents/checkpoints/env2_student.pt"
+    own = net_settings(torch.load(init, weights_only=False)["nets"])["features"]
+    other = "base" if own != "base" else "placement"
     with pytest.raises(SystemExit) as e:
-        finetune.main(["--init", "agents/checkpoints/env2_student.pt", "--features", "base", "--workers", "1",
+        finetune.main(["--init", init, "--features", other, "--workers", "1",
                        "--total-steps", "4", "--run-dir", str(tmp_path / "ft"), "--no-progress"])
-    assert e.value.code == 2 and "pass --features placement" in capsys.readouterr().err
+    assert e.value.code == 2 and f"pass --features {own}" in capsys.readouterr().err
     assert not (tmp_path / "ft" / "checkpoint.pt").exists()
 
 
