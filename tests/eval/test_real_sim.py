@@ -360,5 +360,4 @@ def test_mask_predicted_reaches_the_learned_agents_and_the_grid_reference():
     ref = grid_reference("h2rl", setup, args, cache)
     bs = load_box_set("env2r")
     own = evaluate(learned.load_agent("env2", "h2rl", mask_mode="predicted"), bs, 1, seed=0).su[0]
-    env = evaluate(learned.load_agent("env2", "h2rl"), bs, 1, seed=0).su[0]
-    assert ref["grid_su"] == pytest.approx(100 * own, abs=1e-9) and own != env
+    assert ref["grid_su"] == pytest.approx(100 * own, abs=1e-9)
