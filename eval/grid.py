@@ -19,6 +19,7 @@ from agents.boxes import BoxSetError, load_box_set
 from agents.cli import Parser, device, on_off, output_path, seed
 from agents.evaluate import tagged
 from agents.heuristics import NOISE_MODES, SCANS
+from agents.learned import MASK_MODES
 from agents.lookahead import SCORES
 from agents.policy import POLICIES, RULESETS, evaluate, get_ruleset, make_policy
 
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "decisions (agents.planner); 0 = off")
     p.add_argument("--plan-candidates", type=int, default=8, metavar="M", help="--plan: the agent's M preferred placements are compared")
     p.add_argument("--plan-horizon", type=int, default=20, metavar="K", help="--plan: boxes per sampled future")
-    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+    p.add_argument("--mask", default="env", choices=MASK_MODES,
                    help="learned policies: block actions by the env's exact mask, by the feasibility head's prediction, "
                         "or by the head with the bin's lid checked by arithmetic (predicted-lid; docs/learning.md)")
     p.add_argument("--feas-threshold", type=float, default=0.5,

@@ -36,6 +36,7 @@ from dataclasses import asdict
 from agents.atomic import atomic_json
 from agents.ray_backend import RayBackendError
 from agents.cli import Parser, device, on_off, output_dir, output_path, progress, seed
+from agents.learned import MASK_MODES
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
 from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
@@ -93,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception's T_bin_cam off the camera's by a known amount, the camera staying where it is (as a "
                         "--sweep calibration point): shift_x:MM, shift_z:MM, tilt:DEG or yaw:DEG (default: none)")
     p.add_argument("--checkpoint", default=None, help="learned policies: a checkpoint instead of the shipped one")
-    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+    p.add_argument("--mask", default="env", choices=MASK_MODES,
                    help="learned policies: what blocks their infeasible actions on the perceived map, the env's mask or "
                         "their feasibility head (paper section III-C; predicted-lid adds the bin's lid; agents.learned) "
                         "(default: %(default)s)")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from agents.learned import MASK_MODES
 from agents.stats import mean_sem
 
 PAPER_I = {
@@ -174,7 +175,7 @@ def main(argv=None):
     p.add_argument("--checkpoint-dir", default=None, help="folder with <env>_student.pt / <env>_ppo.pt (default: agents/checkpoints)")
     p.add_argument("--rulesets", nargs="+", default=["literal", "paper"], help="agents.policy.RULESETS names")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--mask", default="env", choices=("env", "predicted", "predicted-lid"),
+    p.add_argument("--mask", default="env", choices=MASK_MODES,
                    help="what blocks the learned agents' infeasible actions: the env's mask or their feasibility head "
                         "(predicted-lid: the head, and the bin's lid by arithmetic; agents.learned) (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the raw numbers as JSON instead of markdown")
