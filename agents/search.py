@@ -10,6 +10,9 @@ as any online packer run on the same sequence. It is built so that it does, epis
   greedy rollouts (DBLF and height-map minimisation, the best of the two) on the known remaining boxes: the
   placed volume plus what the rollout adds. Every rollout is a complete, legal packing, so its value is a packing
   the search has found, not an estimate.
+- **Sampled rollouts** (``samples > 0``). Per episode, that many height-map-minimisation rollouts that draw each
+  placement at random, weighted by ``exp(-extra / (temperature * box volume))`` where ``extra`` is how much more the
+  placement adds to the heightmap's sum than the best one; the best of them is one more seed ("sampled").
 - **Beam.** At each depth the beam's children (the best ``max_children`` placements by the height-map score, and
   the seeds' states) are deduplicated, completed by the rollouts, and the ``width`` best kept.
 
@@ -26,7 +29,7 @@ import torch
 from agents.boxes import BoxSet, load_box_set
 from agents.engine import PackingBatch
 from agents.grid import GridRules, footprint_stats_mask, footprints, place
-from agents.heuristics import footprint_sums, dblf, heightmap_min
+from agents.heuristics import footprint_sums, dblf, heightmap_min, heightmap_score
 from agents.stream import BoxStream
 
 ROLLOUTS = {"dblf": dblf, "hm-min": heightmap_min}
@@ -85,6 +88,45 @@ def rollout_volume(h: torch.Tensor, seq: torch.Tensor, H: int, rules: GridRules,
     return best
 
 
+def sampled_rollouts(seq: torch.Tensor, bin_size, rules: GridRules, samples: int, generator: torch.Generator,
+                     temperature: float = 1.0) -> list[torch.Tensor]:
+    """Heightmaps after each placement of the best of `samples` stochastic height-map-minimisation rollouts on the
+    box sequence seq [K, 3] (see the module docstring; the first rollout is greedy hm-min's). Each rollout stops at
+    its first box that fits nowhere; ties go to the lowest rollout index."""
+    W, L, H = bin_size
+    h = torch.zeros(samples, W, L, dtype=torch.long)
+    vol = torch.zeros(samples, dtype=torch.long)
+    acts = torch.zeros(samples, seq.shape[0], 3, dtype=torch.long)
+    idx = torch.arange(samples)  # rollouts still packing
+    for k in range(seq.shape[0]):
+        bx = seq[k].expand(idx.numel(), 3).contiguous()
+        score, mask = heightmap_score(h[idx], bx, H, rules)
+        fits = mask.flatten(1).any(1)
+        idx, score, mask, bx = idx[fits], score[fits].flatten(1), mask[fits].flatten(1), bx[fits]
+        if idx.numel() == 0:
+            break
+        extra = score - score.masked_fill(~mask, float("inf")).amin(1, keepdim=True)
+        logits = (-extra / (temperature * float(seq[k].prod()) * (H + 1))).masked_fill(~mask, float("-inf"))
+        a = torch.multinomial(torch.softmax(logits, 1), 1, generator=generator).squeeze(1)
+        r, xy = a // (W * L), a % (W * L)
+        act = torch.stack([r, xy // L, xy % L], 1)
+        if int(idx[0]) == 0:  # rollout 0 is agents.heuristics.heightmap_min's own packing
+            act[0] = heightmap_min(h[:1], bx[:1], H, rules)[0][0]
+        h[idx] = place(h[idx], bx, act)[0]
+        acts[idx, k] = act
+        vol[idx] += bx.prod(1)
+    # replay the best rollout (its placed boxes are a prefix of seq: vol is monotone in the count)
+    best = int(torch.argmax(vol))
+    out, cur, placed = [], torch.zeros(1, W, L, dtype=torch.long), 0
+    for k in range(seq.shape[0]):
+        if placed + int(seq[k].prod()) > int(vol[best]):
+            break
+        cur = place(cur, seq[k][None], acts[best, k][None])[0]
+        placed += int(seq[k].prod())
+        out.append(cur[0].clone())
+    return out
+
+
 def _unique_rows(x: torch.Tensor):
     """Distinct [n, W, L] maps and the index of each one's first occurrence."""
     _, inv = torch.unique(x.flatten(1), dim=0, return_inverse=True)
@@ -138,18 +180,23 @@ def _episode(seq: torch.Tensor, vols: list[int], seeds: list[list[torch.Tensor]]
 
 
 def oracle_search(box_set: BoxSet | str, episodes: int, seed: int = 0, rules: GridRules = GridRules(), width: int = 16,
-                  max_children: int = 512, seed_policies: dict | None = None, progress=None) -> SearchResult:
+                  max_children: int = 512, seed_policies: dict | None = None, progress=None, samples: int = 0,
+                  temperature: float = 1.0) -> SearchResult:
     """Best packing found for episodes 0..episodes-1 under `seed`; see the module docstring.
 
-    seed_policies: name -> agents.policy callable, run first and seeded into the search (None: DBLF and hm-min)."""
+    seed_policies: name -> agents.policy callable, run first and seeded into the search (None: DBLF and hm-min).
+    samples: stochastic hm-min rollouts per episode (0: none); their best packing is the seed "sampled", and
+    ``seed_su["sampled"]`` its SU. temperature: their spread (module docstring), > 0."""
     if width < 1 or max_children < 1:
         raise ValueError(f"width and max_children must be >= 1, got {width} and {max_children}")
+    if samples < 0 or not temperature > 0:
+        raise ValueError(f"samples must be >= 0 and temperature > 0, got {samples} and {temperature}")
     bs = load_box_set(box_set) if isinstance(box_set, str) else box_set
     if seed_policies is None:
         from agents.policy import make_policy
 
         seed_policies = {n: make_policy(n, bs) for n in ("dblf", "hm-min")}
-    names = list(seed_policies)
+    names = list(seed_policies) + (["sampled"] if samples else [])
     W, L, H = bs.bin_size
     tr = {n: trajectories(p, bs, episodes, seed, rules) for n, p in seed_policies.items()}
     # no sequence is longer than the bin volume over the smallest box volume
@@ -158,7 +205,10 @@ def oracle_search(box_set: BoxSet | str, episodes: int, seed: int = 0, rules: Gr
     res = SearchResult([], [], width, {n: [] for n in names}, [])
     for e in range(episodes):
         seq, _ = stream.boxes(torch.full((k_max,), e), torch.arange(k_max))
-        seeds = [tr[n][e] for n in names]
+        seeds = [tr[n][e] for n in seed_policies]
+        if samples:  # one generator per (seed, episode): an episode's rollouts do not depend on the others
+            gen = torch.Generator().manual_seed(int(seed) * 1_000_003 + e)
+            seeds.append(sampled_rollouts(seq, bs.bin_size, rules, samples, gen, temperature))
         vols = [0] + seq.prod(1).cumsum(0).tolist()  # volume after k boxes
         v, k, src = _episode(seq, vols, seeds, bs.bin_size, rules, width, max(width, max_children))
         res.su.append(v / (W * L * H))

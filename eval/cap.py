@@ -29,6 +29,10 @@ def main(argv=None) -> int:
     p.add_argument("--max-children", type=int, default=128, help="candidate placements built per box")
     p.add_argument("--rules", default="literal", help=f"rule set: {', '.join(RULESETS)}")
     p.add_argument("--rotation", type=on_off, default=None, metavar="{on,off}", help="default: the rule set's (on)")
+    p.add_argument("--samples", type=int, default=0, metavar="N",
+                   help="also seed the search with the best of N stochastic hm-min rollouts per episode (row 'sampled')")
+    p.add_argument("--temperature", type=float, default=1.0,
+                   help="spread of those rollouts: weight exp(-extra added volume / (T * box volume)); > 0")
     p.add_argument("--policies", nargs="*", default=["heuristic", "dblf", "hm-min", "h2rl", "ppo"],
                    help="online policies measured on the same episodes")
     p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
@@ -41,6 +45,8 @@ def main(argv=None) -> int:
     keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.episodes < 1 or a.width < 1 or a.max_children < 1:
         p.error("--episodes, --width and --max-children must be >= 1")
+    if a.samples < 0 or not a.temperature > 0:
+        p.error("--samples must be >= 0 and --temperature > 0")
     try:
         bs = load_box_set(a.env)
         rs = get_ruleset(a.rules, rotation=a.rotation)
@@ -59,7 +65,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     with tqdm(total=a.episodes, desc="search", unit="ep", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
         res = oracle_search(bs, a.episodes, a.seed, rs.rules, a.width, a.max_children, seed_policies=pols,
-                            progress=bar.update)
+                            progress=bar.update, samples=a.samples, temperature=a.temperature)
     search_s = time.perf_counter() - t0
     W, L, H = bs.bin_size
     worse = {n: sum(o > s + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
@@ -79,11 +85,18 @@ def main(argv=None) -> int:
     better = {n: sum(s > o + 1e-12 for o, s in zip(v, res.su)) for n, v in res.seed_su.items()}
     found = {k: res.source.count(k) for k in sorted(set(res.source))}
     m, se = mean_sem(res.su)
+
+    def row(n):
+        v = res.seed_su[n]
+        return dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n], episodes_search_worse=worse[n],
+                    per_episode=v)
+
     out = {"env": a.env, "rules": a.rules, "rotation": "on" if rs.rules.rotation else "off", "episodes": a.episodes, "seed": a.seed, "width": a.width,
-           "max_children": a.max_children, "search_wall_s": round(search_s, 1), "best_found_by": found,
+           "max_children": a.max_children, "samples": a.samples, "temperature": a.temperature, "search_wall_s": round(search_s, 1), "best_found_by": found,
            "search": {"mean": m, "sem": se, "boxes_mean": sum(res.boxes) / len(res.boxes), "per_episode": res.su},
-           "online": {n: dict(zip(("mean", "sem"), mean_sem(v)), episodes_search_better=better[n],
-                              episodes_search_worse=worse[n], per_episode=v) for n, v in res.seed_su.items()}}
+           "online": {n: row(n) for n in pols}}
+    if a.samples:  # an offline seed (it sees the sequence), apart from the online packers
+        out["sampled"] = row("sampled")
     if a.out:
         from agents.atomic import atomic_json
 
@@ -96,7 +109,9 @@ def main(argv=None) -> int:
     print("| packer | SU % | episodes where the search is better / worse |")
     print("|---|---:|---:|")
     print(f"| search (oracle, width {a.width}) | {100 * m:.2f} ± {100 * se:.2f} | |")
-    for n, r in out["online"].items():
+    rows = dict(out["online"], **({f"sampled (best of {a.samples} hm-min rollouts, offline)": out["sampled"]}
+                                  if a.samples else {}))
+    for n, r in rows.items():
         print(f"| {n} | {100 * r['mean']:.2f} ± {100 * r['sem']:.2f} | {r['episodes_search_better']} / {r['episodes_search_worse']} |")
     return 0
 

@@ -70,7 +70,10 @@ def _cap_table(doc: dict) -> str:
              f"by: {', '.join(f'{k} {v}' for k, v in doc['best_found_by'].items())}.", "",
              "| packer | SU % | episodes where the search is better / worse |", "|---|---:|---:|",
              f"| search (offline) | {100 * doc['search']['mean']:.2f} ± {100 * doc['search']['sem']:.2f} | |"]
-    for n, r in doc["online"].items():
+    rows = dict(doc["online"])
+    if doc.get("samples"):
+        rows[f"sampled (best of {doc['samples']} hm-min rollouts, temperature {doc['temperature']:g}; offline)"] = doc["sampled"]
+    for n, r in rows.items():
         lines.append(f"| {n} | {100 * r['mean']:.2f} ± {100 * r['sem']:.2f} | {r['episodes_search_better']} / "
                      f"{r['episodes_search_worse']} |")
     return "\n".join(lines) + "\n"
@@ -357,7 +360,9 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         out += [f"## Offline search yardstick: {doc['env']}, rules {doc['rules']}", "",
                 f"`python -m eval.cap --env {doc['env']} --rules {doc['rules']} --episodes {doc['episodes']} --seed {doc['seed']} "
-                f"--width {doc['width']} --max-children {doc['max_children']} --policies {' '.join(doc['online'])} "
+                f"--width {doc['width']} --max-children {doc['max_children']} "
+                + (f"--samples {doc['samples']} --temperature {doc['temperature']:g} " if doc.get("samples") else "")
+                + f"--policies {' '.join(doc['online'])} "
                 f"--out {f.relative_to(ROOT)}`", "",
                 _cap_table(doc)]
     return "\n".join(out).rstrip() + "\n"

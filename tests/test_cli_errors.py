@@ -61,6 +61,7 @@ CASES = [
     ("agents.train", ["ppo", "--seed", "-1"], "seed"),
     ("agents.train", ["ppo", "--seed", str(2 ** 64)], "seed"),
     ("eval.cap", ["--seed", "-3"], "seed"),
+    ("eval.cap", ["--samples", "10", "--temperature", "0"], "temperature"),
     # names
     ("eval.grid", ["--rules", "nosuch"], "literal, paper, zhao2021"),
     ("eval.grid", ["--rotation", "maybe"], "on or off"),

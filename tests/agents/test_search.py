@@ -34,3 +34,17 @@ def test_deterministic_and_bad_width():
     assert a.su == b.su and a.boxes == b.boxes and a.source == b.source
     with pytest.raises(ValueError, match="width"):
         oracle_search("env1", 1, width=0)
+
+
+def test_sampled_rollouts_seed_the_search_and_beat_greedy_hm_min():
+    bs, rs = load_box_set("env1"), get_ruleset("literal").rules
+    pols = {"hm-min": make_policy("hm-min", bs)}
+    res = oracle_search(bs, 6, seed=5, rules=rs, width=2, max_children=16, seed_policies=pols, samples=64)
+    again = oracle_search(bs, 6, seed=5, rules=rs, width=2, max_children=16, seed_policies=pols, samples=64)
+    assert res.seed_su == again.seed_su and res.su == again.su  # seeded per (seed, episode)
+    s, g = res.seed_su["sampled"], res.seed_su["hm-min"]
+    assert all(x >= y - 1e-12 for x, y in zip(s, g))  # rollout 0 is hm-min's own packing
+    assert sum(s) > sum(g) + 0.05  # the draws find better packings than the greedy rule (6 episodes: +0.05 in sum)
+    assert all(x >= y - 1e-12 for x, y in zip(res.su, s))
+    with pytest.raises(ValueError, match="temperature"):
+        oracle_search(bs, 1, samples=4, temperature=0)
