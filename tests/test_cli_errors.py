@@ -62,6 +62,9 @@ CASES = [
     ("agents.train", ["ppo", "--seed", str(2 ** 64)], "seed"),
     ("eval.cap", ["--seed", "-3"], "seed"),
     ("eval.cap", ["--samples", "10", "--temperature", "0"], "temperature"),
+    ("agents.feas_distill", ["--init", "/no/such.pt", "--out", "{dir}/d"], "not found"),
+    ("agents.feas_distill", ["--init", "agents/checkpoints/env1_student.pt", "--out", "{dir}/d", "--lr", "0"], "--lr"),
+    ("agents.feas_distill", ["--init", "agents/checkpoints/env1_teacher.pt", "--out", "{dir}/d"], "no actor"),
     # names
     ("eval.grid", ["--rules", "nosuch"], "literal, paper, zhao2021"),
     ("eval.grid", ["--rotation", "maybe"], "on or off"),
