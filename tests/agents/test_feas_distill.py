@@ -21,17 +21,17 @@ def _greedy_rates(actor, data):
 
 def test_distillation_moves_the_greedy_choice_off_infeasible_actions(tmp_path):
     src = shipped_path("env1", "h2rl", "literal")  # trained without E_inf: its unmasked argmax is mostly infeasible
-    a = feas_distill.Args(init=str(src), out=str(tmp_path / "d"), episodes=64, epochs=6, replay_episodes=16,
-                          eval_episodes=0, lr=3e-3, margin_coef=3.0, minibatch=64)
+    a = feas_distill.Args(init=str(src), out=str(tmp_path / "d"), episodes=32, epochs=8, replay_episodes=4,
+                          eval_episodes=0, lr=3e-3, margin_coef=3.0, minibatch=32)
     feas_distill.distill(a, progress=lambda s: None)
     ck, new = load_checkpoint(src), load_checkpoint(tmp_path / "d" / "checkpoint.pt")
     assert all(torch.equal(new["critic"][k], v) for k, v in ck["critic"].items())  # only the actor changes
-    assert new["args"] == ck["args"] and new["distill"]["args"]["epochs"] == 6 and len(new["distill"]["history"]) == 6
+    assert new["args"] == ck["args"] and new["distill"]["args"]["epochs"] == 8 and len(new["distill"]["history"]) == 8
     old_actor, new_actor = LearnedAgent(ck).actor, LearnedAgent(new).actor
     # held-out states: greedy episodes of another seed, labelled by the old actor
     held = feas_distill.collect(None, old_actor, load_box_set("env1"), training_rules(ck), 16, 777, 0, "greedy",
                                 torch.Generator().manual_seed(0))
     bad0, _ = _greedy_rates(old_actor, held)
     bad1, keep1 = _greedy_rates(new_actor, held)
-    assert bad0 > 0.5 and bad1 < bad0 - 0.2, (bad0, bad1)
-    assert keep1 > 0.5, keep1
+    assert bad0 > 0.9 and bad1 < bad0 - 0.4, (bad0, bad1)  # measured 1.00 -> 0.41
+    assert keep1 > 0.7, keep1  # measured 0.81
