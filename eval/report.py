@@ -346,6 +346,10 @@ def render(results: Path = RESULTS) -> str:
                 f"Chosen threshold minus the env mask: {fmt_interval(d, unit=' points')}"
                 + (f"; with the lid checked by arithmetic (`predicted-lid`): "
                    f"{fmt_interval(doc['chosen_lid_minus_env'], unit=' points')}" if "chosen_lid_minus_env" in doc else "")
+                + (f". Paired over the episodes (the same boxes under both masks): "
+                   f"{fmt_interval(doc['chosen_minus_env_paired'], unit=' points')}, with the lid "
+                   f"{fmt_interval(doc['chosen_lid_minus_env_paired'], unit=' points')}"
+                   if "chosen_lid_minus_env_paired" in doc else "")
                 + ".", ""]
     for f in sorted(results.glob("published_*.json")):
         pub = _load(f)

@@ -77,11 +77,16 @@ def main(argv=None) -> int:
     report = {k: seed_interval(v).as_dict() for k, v in per_seed.items()}
     diff = difference_interval(per_seed[f"predicted@{chosen}"], per_seed["env"]).as_dict()
     diff_lid = difference_interval(per_seed[f"predicted-lid@{chosen}"], per_seed["env"]).as_dict()
+
+    def paired(row):  # per episode, the same boxes under both masks: the interval of the paired differences
+        return seed_interval([[x - y for x, y in zip(p, e)] for p, e in zip(per_seed[row], per_seed["env"])]).as_dict()
+
     out = {"command": "python -m eval.threshold " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "rules": a.rules, "runs": runs, "select_seed": a.select_seed, "select_episodes": a.select_episodes,
            "select_mean_su": {str(t): sum(v) / len(v) for t, v in select.items()}, "chosen": chosen,
            "seed": a.seed, "episodes": a.episodes, "report": report, "chosen_minus_env": diff,
-           "chosen_lid_minus_env": diff_lid,
+           "chosen_lid_minus_env": diff_lid, "chosen_minus_env_paired": paired(f"predicted@{chosen}"),
+           "chosen_lid_minus_env_paired": paired(f"predicted-lid@{chosen}"),
            "wall_s": round(time.perf_counter() - t0, 1)}
     if a.out:
         from agents.atomic import atomic_json
