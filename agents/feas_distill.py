@@ -27,7 +27,7 @@ from __future__ import annotations
 import copy
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn.functional as F
@@ -55,7 +55,6 @@ class Args:
     threads: int = 1
     eval_episodes: int = 128  # progress check on the collection seed after each epoch (0: none)
     max_states: int = 200_000
-    extra: dict = field(default_factory=dict)
 
 
 def _actor(ck: dict):
