@@ -5,7 +5,10 @@ import torch
 from agents import feas_distill
 from agents.boxes import load_box_set
 from agents.checkpoint import load_checkpoint
-from agents.learned import LearnedAgent, shipped_path, training_rules
+from agents.learned import LearnedAgent, training_rules
+
+# the Env-1 literal-rule H2RL seed 3 as trained, without E_inf (the shipped agent is its distilled copy)
+UNDISTILLED = "agents/checkpoints/seeds/env1-literal-placement-inf0-300k_student_s3/checkpoint.pt"
 
 
 def _greedy_rates(actor, data):
@@ -20,7 +23,7 @@ def _greedy_rates(actor, data):
 
 
 def test_distillation_moves_the_greedy_choice_off_infeasible_actions(tmp_path):
-    src = shipped_path("env1", "h2rl", "literal")  # trained without E_inf: its unmasked argmax is mostly infeasible
+    src = UNDISTILLED  # its unmasked argmax is mostly infeasible
     a = feas_distill.Args(init=str(src), out=str(tmp_path / "d"), episodes=32, epochs=8, replay_episodes=4,
                           eval_episodes=0, lr=3e-3, margin_coef=3.0, minibatch=32)
     feas_distill.distill(a, progress=lambda s: None)
