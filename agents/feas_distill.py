@@ -57,16 +57,6 @@ class Args:
     max_states: int = 200_000
 
 
-def _actor(ck: dict):
-    from agents.nets import ActorNet
-
-    if ck.get("actor") is None:
-        raise CheckpointError(f"{ck.get('kind')} checkpoint has no actor; pass a student or ppo checkpoint to --init")
-    net = ActorNet(tuple(ck["bin_size"]), **ck["nets"]["actor"])
-    net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ck["actor"].items()})
-    return net
-
-
 @torch.no_grad()
 def collect(agent, old_actor, box_set, rules, episodes: int, seed: int, first_episode: int, mode: str,
             generator: torch.Generator) -> dict:
@@ -124,7 +114,7 @@ def losses(actor, batch: dict, a: Args) -> dict:
 def distill(a: Args, progress=print) -> dict:
     from agents.atomic import JsonLines, atomic_save
     from agents.boxes import load_box_set
-    from agents.learned import LearnedAgent, evaluate_su, training_rules
+    from agents.learned import LearnedAgent, build_actor, evaluate_su, training_rules
     from pathlib import Path
 
     torch.manual_seed(a.seed)
@@ -133,7 +123,7 @@ def distill(a: Args, progress=print) -> dict:
     ck = load_checkpoint(a.init)
     rules = training_rules(ck)
     bs = load_box_set(ck["env"])
-    old_actor = _actor(ck).eval()
+    old_actor = build_actor(ck)
     actor = copy.deepcopy(old_actor).train()
     agent = LearnedAgent({**ck, "actor": actor.state_dict()}, mask_mode="predicted-lid")
     opt = torch.optim.Adam(actor.parameters(), lr=a.lr)

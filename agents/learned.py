@@ -68,6 +68,19 @@ def under_lid(heightmaps: torch.Tensor, boxes: torch.Tensor, bin_height: int) ->
     return within_bin(footprint_stats(heightmaps, boxes), boxes, bin_height).flatten(1)
 
 
+def build_actor(ck: dict, device: str | torch.device = "cpu") -> ActorNet:
+    """The checkpoint's actor, rebuilt from its net config and weights (eval mode). CheckpointError when the
+    checkpoint has none (a teacher) or its weights do not match the config."""
+    if ck.get("actor") is None:
+        raise CheckpointError(f"{ck.get('kind')} checkpoint has no actor; pass a student or ppo checkpoint")
+    try:
+        actor = ActorNet(tuple(ck["bin_size"]), **ck["nets"]["actor"]).to(device).eval()
+        actor.load_state_dict(ck["actor"])
+    except (KeyError, RuntimeError) as e:
+        raise CheckpointError(f"checkpoint weights do not match its net config ({type(e).__name__}); retrain or re-export it") from None
+    return actor
+
+
 class LearnedAgent:
     """Actor (may be None for a teacher) and critic rebuilt from a checkpoint dict; inference only."""
 
@@ -83,12 +96,9 @@ class LearnedAgent:
         try:
             self.critic = CriticNet(self.bin_size, **nets["critic"]).to(self.device).eval()
             self.critic.load_state_dict(ck["critic"])
-            self.actor = None
-            if ck.get("actor") is not None:
-                self.actor = ActorNet(self.bin_size, **nets["actor"]).to(self.device).eval()
-                self.actor.load_state_dict(ck["actor"])
         except (KeyError, RuntimeError) as e:
             raise CheckpointError(f"checkpoint weights do not match its net config ({type(e).__name__}); retrain or re-export it") from None
+        self.actor = build_actor(ck, self.device) if ck.get("actor") is not None else None
         self.meta = {k: ck.get(k) for k in ("step", "wall_s", "git_commit", "eval_su", "teacher", "args")}
         # The action representation the agent was trained with (agents.grid.ACTIONS): the env mask is narrowed the same way.
         self.actions = (ck.get("args") or {}).get("actions", "all")

@@ -112,6 +112,15 @@ def difference_interval(a_per_seed, b_per_seed, statistic: str = "mean", confide
     return _interval(statistic, value, ba - bb, confidence, xa)
 
 
+def paired_difference_interval(a_per_seed, b_per_seed, statistic: str = "mean", confidence: float = 0.95,
+                               n_boot: int = 10_000, seed: int = 0) -> Interval:
+    """The per-episode differences a - b (the same seeds and episodes under two conditions), resampled together as
+    in `seed_interval`: narrower than `difference_interval` when the conditions share the seed-to-seed spread."""
+    if len(a_per_seed) != len(b_per_seed) or any(np.size(x) != np.size(y) for x, y in zip(a_per_seed, b_per_seed)):
+        raise ValueError("paired_difference_interval needs the same seeds and episodes on both sides")
+    return seed_interval([np.subtract(x, y) for x, y in zip(a_per_seed, b_per_seed)], statistic, confidence, n_boot, seed)
+
+
 def ratio_interval(num, den, confidence: float = 0.95, n_boot: int = 10_000, seed: int = 0) -> Interval:
     """mean(num) / mean(den) for paired scores (the same episodes under two conditions, e.g. executed SU with high
     and with default depth noise) with a percentile interval from resampling the episode pairs."""

@@ -23,9 +23,7 @@ def _su(policy, bs, episodes, seed, rules) -> list[float]:
 
 
 def summarise(doc: dict) -> dict:
-    import numpy as np
-
-    from agents.stats import seed_interval
+    from agents.stats import paired_difference_interval, seed_interval
 
     out = {}
     for label, seeds in doc["runs"].items():
@@ -33,7 +31,7 @@ def summarise(doc: dict) -> dict:
         plan = [s["plan"] for s in seeds.values()]
         out[label] = {"greedy": seed_interval(greedy).as_dict(), "plan": seed_interval(plan).as_dict(),
                       # paired: the same episodes under both packers, resampled together
-                      "plan_minus_greedy": seed_interval([np.subtract(p, g) for p, g in zip(plan, greedy)]).as_dict()}
+                      "plan_minus_greedy": paired_difference_interval(plan, greedy).as_dict()}
     return out
 
 

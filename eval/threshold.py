@@ -31,7 +31,7 @@ def _su(agent, bs, rules, mode: str, threshold: float, episodes: int, seed: int)
 def main(argv=None) -> int:
     from agents.cli import Parser, output_path, positive_int, seed
     from agents.policy import get_ruleset
-    from agents.stats import difference_interval, seed_interval
+    from agents.stats import difference_interval, paired_difference_interval, seed_interval
 
     p = Parser(prog="python -m eval.threshold", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="env2")
@@ -78,8 +78,8 @@ def main(argv=None) -> int:
     diff = difference_interval(per_seed[f"predicted@{chosen}"], per_seed["env"]).as_dict()
     diff_lid = difference_interval(per_seed[f"predicted-lid@{chosen}"], per_seed["env"]).as_dict()
 
-    def paired(row):  # per episode, the same boxes under both masks: the interval of the paired differences
-        return seed_interval([[x - y for x, y in zip(p, e)] for p, e in zip(per_seed[row], per_seed["env"])]).as_dict()
+    def paired(row):  # per episode, the same boxes under both masks
+        return paired_difference_interval(per_seed[row], per_seed["env"]).as_dict()
 
     out = {"command": "python -m eval.threshold " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "rules": a.rules, "runs": runs, "select_seed": a.select_seed, "select_episodes": a.select_episodes,

@@ -58,3 +58,15 @@ def test_ratio_interval_pairs_the_episodes():
         stats.ratio_interval([1.0, 2.0], [1.0])
     with pytest.raises(ValueError, match="> 0"):
         stats.ratio_interval([1.0], [0.0])
+
+
+def test_paired_difference_removes_the_shared_seed_spread():
+    rng = np.random.default_rng(3)
+    base = rng.normal(0.5, 0.1, (3, 1, 1)) + rng.normal(0.0, 0.05, (3, 200))  # seeds 0.1 apart, shared by a and b
+    a, b = base + 0.01 + rng.normal(0.0, 0.01, (3, 200)), base
+    paired, apart = stats.paired_difference_interval(a, b), stats.difference_interval(a, b)
+    assert paired.value == pytest.approx(apart.value) == pytest.approx(0.01, abs=0.003)
+    assert paired.low > 0 and apart.low < 0  # only the pairing shows a beats b
+    assert paired.as_dict() == stats.seed_interval(a - b).as_dict()
+    with pytest.raises(ValueError, match="same seeds and episodes"):
+        stats.paired_difference_interval(a, b[:2])
