@@ -62,7 +62,7 @@ def test_ratio_interval_pairs_the_episodes():
 
 def test_paired_difference_removes_the_shared_seed_spread():
     rng = np.random.default_rng(3)
-    base = rng.normal(0.5, 0.1, (3, 1, 1)) + rng.normal(0.0, 0.05, (3, 200))  # seeds 0.1 apart, shared by a and b
+    base = rng.normal(0.5, 0.1, (3, 1)) + rng.normal(0.0, 0.05, (3, 200))  # seeds 0.1 apart, shared by a and b
     a, b = base + 0.01 + rng.normal(0.0, 0.01, (3, 200)), base
     paired, apart = stats.paired_difference_interval(a, b), stats.difference_interval(a, b)
     assert paired.value == pytest.approx(apart.value) == pytest.approx(0.01, abs=0.003)
