@@ -1,5 +1,5 @@
-"""agents.train --backend ray: a two-node Ray cluster on loopback only, weights verified after every push,
-a checkpoint and a resume, and a one-line refusal when the cluster has too few CPUs.
+"""agents.train --backend ray: a two-node Ray cluster on loopback only resumes a direct run's checkpoint, weights
+verified after every push, a checkpoint, and a one-line refusal when the cluster has too few CPUs.
 
 The cluster runs inside its own network and PID namespaces (`unshare`): only loopback exists there, so no
 traffic leaves the machine, and every Ray process ends with the namespace. CI sets BOXTWIN_REQUIRE_RAY=1,
@@ -106,33 +106,37 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
     require_ray()
     require_namespace()
     run = tmp_path / "run"
-    train = (f"{sys.executable} -m agents.train ppo --env env1 --num-envs 4 --rollout-len 8 --minibatch 32 --epochs 1 "
-             f"--eval-every 0 --ckpt-every 1 --threads 1 --no-progress --backend ray --ray-address 127.0.0.1:6390 "
-             f"--run-dir {run}")
-    # the refusals run beside the training runs (they wait on imports and the cluster, not on the CPUs): nothing
-    # answers at 6398 from the start; too many actors while the resumed run holds the cluster's 2 CPUs
+    common = (f"{sys.executable} -m agents.train ppo --env env1 --rollout-len 8 --minibatch 32 --epochs 1 --eval-every 0 "
+              f"--ckpt-every 1 --threads 1 --no-progress")
+    # 2 actors x 4 envs x 8 steps: the 64 frames per batch of the direct run the cluster resumes
+    train = f"{common} --num-envs 4 --backend ray --ray-address 127.0.0.1:6390 --run-dir {run}"
+    # the first run and the refusals run beside the cluster's start (they wait on imports and the cluster, not on
+    # the CPUs): the first run, on the direct backend, writes the checkpoint the cluster resumes; nothing answers at
+    # 6398 from the start; too many actors while the resumed run holds the cluster's 2 CPUs
     script = textwrap.dedent(f"""\
         set -u
+        ( {common} --num-envs 8 --run-dir {run} --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc ) &
+        first=$!
         ( {train.replace("6390", "6398").replace(str(run), str(tmp_path / "none_run"))} --num-collectors 1 --total-steps 256 > /dev/null 2> {tmp_path}/none.err; echo $? > {tmp_path}/none.rc ) &
         ray start --head --num-cpus 1 --port 6390 --node-ip-address 127.0.0.1 --include-dashboard=false --disable-usage-stats > {tmp_path}/head.log 2>&1 || exit 90
         ray start --address 127.0.0.1:6390 --num-cpus 1 --node-ip-address 127.0.0.1 --disable-usage-stats > {tmp_path}/node.log 2>&1 || exit 91
-        {train} --num-collectors 2 --total-steps 128 > {tmp_path}/first.out 2> {tmp_path}/first.err; echo $? > {tmp_path}/first.rc
-        ( {train} --num-collectors 3 --total-steps 256 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc ) &
-        {train} --num-collectors 2 --total-steps 192 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
+        wait $first
+        ( {train} --num-collectors 3 --total-steps 384 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc ) &
+        {train} --num-collectors 2 --total-steps 256 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
         wait
         """)
     r = in_namespace(script)
     assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
     rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many", "none")}
     assert rc["first"] == 0, (tmp_path / "first.err").read_text()[-2000:]
-    assert "2 node(s), 2 CPUs; 2 collector actor(s) x 1 CPU" in (tmp_path / "first.err").read_text()
     assert json.loads((tmp_path / "first.out").read_text().splitlines()[-1])["step"] == 128  # 2 iterations x 64 frames
     assert rc["resume"] == 0, (tmp_path / "resume.err").read_text()[-2000:]
-    assert json.loads((tmp_path / "resume.out").read_text().splitlines()[-1])["step"] == 192
+    assert "2 node(s), 2 CPUs; 2 collector actor(s) x 1 CPU" in (tmp_path / "resume.err").read_text()
+    assert json.loads((tmp_path / "resume.out").read_text().splitlines()[-1])["step"] == 256
     verified = [line.split(",") for line in (run / "logs" / "scalars" / "ray" / "actors_verified.csv").read_text().split()]
-    assert [(int(float(s)), float(v)) for s, v in verified] == [(64, 2.0), (128, 2.0), (192, 2.0)]
+    assert [(int(float(s)), float(v)) for s, v in verified] == [(192, 2.0), (256, 2.0)]
     ck = torch.load(run / "checkpoint.pt", weights_only=False)
-    assert ck["step"] == 192 and ck["args"]["backend"] == "ray"  # and the refused run (to 256) changed nothing
+    assert ck["step"] == 256 and ck["args"]["backend"] == "ray"  # and the refused run (to 384) changed nothing
     err = (tmp_path / "many.err").read_text().strip().splitlines()
     assert rc["many"] == 2 and err[-1] == (
         "error: --num-collectors 3 x --collector-cpus 1 needs 3 CPUs; the cluster at 127.0.0.1:6390 has 2 on 2 node(s): "
