@@ -2,6 +2,7 @@
 evaluator or the main job needs to load an agent."""
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import torch
@@ -34,3 +35,9 @@ def load_checkpoint(path, env: str | None = None) -> dict:
     if env is not None and Path(env).stem != Path(ck["env"]).stem:
         raise CheckpointError(f"checkpoint {path} was trained on env {ck['env']!r}, not {env!r}; pass --env {ck['env']} or a checkpoint for {env}")
     return ck
+
+
+def checkpoint_digest(path) -> str:
+    """The first 16 hex digits of the file's SHA-256: names the exact weights a result was measured with, where a
+    shipped path (agents/checkpoints/env2_student.pt) holds other agents over time."""
+    return hashlib.sha256(require_file(path).read_bytes()).hexdigest()[:16]

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from agents.boxes import BoxSet, BoxSetError, load_box_set
+from agents.checkpoint import checkpoint_digest
 from agents.plugin import PluginError, is_plugin
 from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
@@ -100,7 +101,8 @@ def build_policy(name: str, setup: Setup, episode: int, checkpoint: str | None, 
             agent = learned.load_agent(env, name, checkpoint=checkpoint, device=device, rules=rules_tag,
                                        mask_mode=setup.mask)
             path = checkpoint or str(learned.shipped_path(env, name, rules_tag))
-            info = {"checkpoint": str(path), "trained_rules": agent.rules, "env": agent.env, "mask": setup.mask,
+            info = {"checkpoint": str(path), "sha256": checkpoint_digest(path), "step": agent.meta["step"],
+                    "trained_rules": agent.rules, "env": agent.env, "mask": setup.mask,
                     "borrowed": rules_tag != ("default" if setup.ruleset.name == "literal" else setup.ruleset.name)}
             if setup.lookahead:
                 from agents.lookahead import CriticLookahead

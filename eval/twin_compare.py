@@ -94,7 +94,7 @@ def compare(base: str, seeds: list[str], label: str = "", reference: list[str] |
     doc = {
         "command": "python -m eval.twin_compare " + " ".join(sys.argv[1:]), "label": label,
         "cell": {k: _cell(bdoc, k) for k in SAME}, "episodes": len(b_ep),
-        "base": {"file": bpath, "policy": bpol, "checkpoint": bdoc.get("agents", {}).get(bpol, {}).get("checkpoint"),
+        "base": {"file": bpath, "policy": bpol, **{k: bdoc.get("agents", {}).get(bpol, {}).get(k) for k in ("checkpoint", "step", "sha256")},
                  "exec_su": float(b_exec.mean()), "grid_su": float(b_grid.mean()), "loss": float((b_grid - b_exec).mean())},
         "seeds": [{"file": r["file"], "policy": r["policy"], "checkpoint": r["checkpoint"], "exec_su": float(r["exec_su"].mean()),
                    "grid_su": float(r["grid_su"].mean()), "loss": float((r["grid_su"] - r["exec_su"]).mean())} for r in rows],
@@ -123,12 +123,19 @@ def markdown(doc: dict) -> str:
     return "\n".join([
         f"{doc['episodes']} episodes of the main job (env {doc['cell']['boxes']}, profile {doc['cell']['profile']}, "
         f"anchor {doc['cell']['anchor_mm']} mm, opening {'on' if doc['cell']['opening'] else 'off'}{off}, seed {doc['cell']['seed']}); "
-        f"{len(doc['seeds'])} seeds against `{b['checkpoint']}`; SU %, mean over seeds and episodes [95 % bootstrap CI across seeds]", "",
+        f"{len(doc['seeds'])} seeds against `{b['checkpoint']}`{_agent(b)}; SU %, mean over seeds and episodes [95 % bootstrap CI across seeds]", "",
         "| agent | executed SU | grid SU | grid-to-execution loss (points) | executed SU per seed |", "|---|---:|---:|---:|---|",
         f"| baseline | {b['exec_su']:.2f} | {b['grid_su']:.2f} | {b['loss']:.2f} | |",
         f"| {doc['label'] or 'seeds'} | {f(doc['exec_su'])} | {f(doc['grid_su'])} | {f(doc['loss'])} | {seeds} |", "",
         f"Paired against the baseline: executed SU {f(doc['exec_minus_base'])} points, loss {f(doc['loss_minus_base'])} points.", ""]
         + _reference_lines(doc))
+
+
+def _agent(base: dict) -> str:
+    """Which weights the baseline's file held when it ran (files written before real_sim recorded them: nothing)."""
+    if base.get("sha256") is None:
+        return ""
+    return f" ({base['step']} steps, sha256 {base['sha256']})"
 
 
 def _reference_lines(doc: dict) -> list[str]:

@@ -41,9 +41,13 @@ def short_run(tmp_path_factory, ppo_checkpoint):
     return {"stdout": (d / "stdout.txt").read_text(), "rrd": d / "run.rrd", "doc": json.loads((d / "run.json").read_text())}
 
 
-def test_whole_path_end_to_end(short_run):
+def test_whole_path_end_to_end(short_run, ppo_checkpoint):
+    from agents.checkpoint import checkpoint_digest
+
     doc = short_run["doc"]
     assert list(doc["policies"]) == ["heuristic", "ppo"]
+    agent = doc["agents"]["ppo"]  # the exact weights: a shipped path holds other agents over time
+    assert agent["sha256"] == checkpoint_digest(ppo_checkpoint) and len(agent["sha256"]) == 16 and agent["step"] == 0
     for name, s in doc["policies"].items():
         eps = doc["episodes_detail"][name]
         assert s["episodes"] == len(eps) == 1

@@ -27,6 +27,12 @@ def test_paired_differences_and_losses(tmp_path):
     assert doc["loss_minus_base"]["value"] == pytest.approx(-0.02)
     md = twin_compare.markdown(doc)
     assert "| baseline | 50.00 | 55.00 | 5.00 |" in md and "51.00, 52.00, 53.00" in md and "calibration off" not in md
+    assert "seeds against `h2rl.pt`; SU %" in md  # a file from before real_sim recorded the weights names the path only
+    named = json.loads((tmp_path / "b.json").read_text())
+    named["agents"]["h2rl"].update(step=585000, sha256="6d470b716d9120fb")
+    (tmp_path / "b.json").write_text(json.dumps(named))
+    assert "seeds against `h2rl.pt` (585000 steps, sha256 6d470b716d9120fb); SU %" in twin_compare.markdown(
+        twin_compare.compare(base, seeds, "ft"))
     drift = [_doc(tmp_path / f"d{i}.json", "ppo", [40, 50, 60], [45, 50, 70], calibration_error="tilt:1") for i in range(3)]
     assert "opening on, calibration off by tilt:1, seed 0" in twin_compare.markdown(twin_compare.compare(drift[0], drift[1:]))
 
