@@ -77,9 +77,10 @@ def point_setup(kind: str, p: tuple[str, float], setup):
     return replace(setup, calibration=replace(setup.calibration, T_bin_cam=T))
 
 
-def finished_rows(path: Path, doc: dict) -> list[dict]:
-    """Rows of a killed sweep's JSON written with the same settings (--resume)."""
-    return list((read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0, "region_mm": 0.0}) or {}).get("rows", []))
+def finished(path: Path, doc: dict) -> tuple[list[dict], float]:
+    """Rows of a killed sweep's JSON written with the same settings (--resume), and the wall time [s] they took."""
+    old = read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0, "region_mm": 0.0}) or {}
+    return list(old.get("rows", [])), float(old.get("wall_s", 0.0))
 
 
 def add_loss(doc: dict) -> None:
@@ -112,7 +113,8 @@ def sweep(args, out_json: Path | None = None) -> dict:
     doc["track_bin"] = setup.track_bin
     doc["frames"], doc["opening"], doc["anchor_mm"] = setup.frames, setup.opening, setup.anchor_mm
     doc["region_mm"] = setup.region_mm
-    done = {(r["point"], r["policy"]): r for r in finished_rows(out_json, doc)} if args.resume and out_json else {}
+    rows, before_s = finished(out_json, doc) if args.resume and out_json else ([], 0.0)
+    done = {(r["point"], r["policy"]): r for r in rows}
     t0 = time.perf_counter()
     # the same policies on the grid alone (exact heightmaps): what perception noise, calibration error and the
     # profile's imperfections cost; computed first, so a partial JSON carries each finished row's loss
@@ -145,9 +147,10 @@ def sweep(args, out_json: Path | None = None) -> dict:
                                 "exec_su_episodes": [round(100 * r.exec_su, 4) for r in res]})
             if out_json is not None:
                 add_loss(doc)
+                doc["wall_s"] = round(before_s + time.perf_counter() - t0, 1)  # summed over the runs a resume joins
                 atomic_json(doc, out_json)  # after every cell: a killed sweep keeps what it measured
     add_loss(doc)
-    doc["wall_s"] = round(time.perf_counter() - t0, 1)
+    doc["wall_s"] = round(before_s + time.perf_counter() - t0, 1)
     return doc
 
 

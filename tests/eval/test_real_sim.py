@@ -312,9 +312,11 @@ def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
         assert f"high {share:.1f} [{share:.1f}, {share:.1f}] %" in out
     # a sweep killed after its first two cells resumes with the third; the rows equal the full run's
     js = tmp_path / "real_sweep_noise.json"
-    js.write_text(json.dumps({**doc, "rows": doc["rows"][:2]}))
+    js.write_text(json.dumps({**doc, "rows": doc["rows"][:2], "wall_s": 1000.0}))
     assert real_sim.main([*argv, "--resume"]) == 0
-    assert json.loads(js.read_text())["rows"] == doc["rows"]
+    resumed = json.loads(js.read_text())
+    assert resumed["rows"] == doc["rows"]
+    assert 1000.0 < resumed["wall_s"] < 1000.0 + doc["wall_s"] + 60  # the killed run's time and this one's
     assert real_sim.main([*argv, "--seed", "4", "--resume"]) == 2  # other settings: refused
 
 
