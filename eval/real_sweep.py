@@ -116,6 +116,7 @@ def sweep(args, out_json: Path | None = None) -> dict:
     rows, before_s = finished(out_json, doc) if args.resume and out_json else ([], 0.0)
     done = {(r["point"], r["policy"]): r for r in rows}
     t0 = time.perf_counter()
+    wall_s = lambda: round(before_s + time.perf_counter() - t0, 1)  # noqa: E731  summed over the runs a resume joins
     # the same policies on the grid alone (exact heightmaps): what perception noise, calibration error and the
     # profile's imperfections cost; computed first, so a partial JSON carries each finished row's loss
     doc["grid"] = {n: grid_reference(n, setup, args, cache) for n in names}
@@ -147,10 +148,10 @@ def sweep(args, out_json: Path | None = None) -> dict:
                                 "exec_su_episodes": [round(100 * r.exec_su, 4) for r in res]})
             if out_json is not None:
                 add_loss(doc)
-                doc["wall_s"] = round(before_s + time.perf_counter() - t0, 1)  # summed over the runs a resume joins
+                doc["wall_s"] = wall_s()
                 atomic_json(doc, out_json)  # after every cell: a killed sweep keeps what it measured
     add_loss(doc)
-    doc["wall_s"] = round(before_s + time.perf_counter() - t0, 1)
+    doc["wall_s"] = wall_s()
     return doc
 
 
