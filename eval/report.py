@@ -244,6 +244,7 @@ def render(results: Path = RESULTS) -> str:
         doc = _load(f)
         fused = f", {doc['frames']} frames fused" if doc.get("frames", 1) > 1 else ""
         opened = ", opening on" if doc.get("opening") else ""
+        opened += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
         opened += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
         out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
                 + (f", profile {doc['profile']}" if doc["sweep"] != "profile" and doc.get("profile", "ideal") != "ideal" else "")
