@@ -1,5 +1,6 @@
 """agents.train --backend ray: a two-node Ray cluster on loopback only resumes a direct run's checkpoint, weights
-verified after every push, a checkpoint, and a one-line refusal when the cluster has too few CPUs.
+verified after every push, a checkpoint, and a one-line refusal when the cluster has too few CPUs; then the same
+cluster runs main-job episodes as Ray tasks (eval.real_sim --ray-address), which give the numbers of --workers 1.
 
 The cluster runs inside its own network and PID namespaces (`unshare`): only loopback exists there, so no
 traffic leaves the machine, and every Ray process ends with the namespace. CI sets BOXTWIN_REQUIRE_RAY=1,
@@ -12,7 +13,9 @@ import textwrap
 import pytest
 import torch
 
-from tests.raycluster import in_namespace, require_namespace, require_ray
+from tests.raycluster import finish, require_namespace, require_ray, start_in_namespace
+
+SIM_ARGS = ["--policy", "heuristic", "--episodes", "2", "--max-boxes", "2", "--seed", "3", "--quiet", "--rrd", "none"]
 
 # ------------------------------------------------------------------ the weight push against fake actors
 class _Remote:
@@ -102,7 +105,9 @@ def test_ray_flags_need_the_ray_backend(capsys):
 
 # ------------------------------------------------------------------ a real two-node cluster
 @pytest.mark.waits
-def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_actors(tmp_path):
+def test_two_node_cluster_trains_verifies_weights_resumes_refuses_too_many_actors_and_runs_episodes(tmp_path):
+    from eval import real_sim
+
     require_ray()
     require_namespace()
     run = tmp_path / "run"
@@ -124,8 +129,12 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
         ( {train} --num-collectors 3 --total-steps 384 --resume > /dev/null 2> {tmp_path}/many.err; echo $? > {tmp_path}/many.rc ) &
         {train} --num-collectors 2 --total-steps 256 --resume > {tmp_path}/resume.out 2> {tmp_path}/resume.err; echo $? > {tmp_path}/resume.rc
         wait
+        {sys.executable} -m eval.real_sim {' '.join(SIM_ARGS)} --ray-address 127.0.0.1:6390 --json {tmp_path}/sim.json > /dev/null 2> {tmp_path}/sim.err; echo $? > {tmp_path}/sim.rc
         """)
-    r = in_namespace(script)
+    proc = start_in_namespace(script)
+    one = tmp_path / "one.json"  # the main job's reference in one process, run here while the cluster works
+    assert real_sim.main([*SIM_ARGS, "--workers", "1", "--json", str(one)]) == 0
+    r = finish(proc)
     assert r.returncode == 0, f"cluster start failed ({r.returncode}): {(tmp_path / 'head.log').read_text()[-800:]}"
     rc = {k: int((tmp_path / f"{k}.rc").read_text()) for k in ("first", "resume", "many", "none")}
     assert rc["first"] == 0, (tmp_path / "first.err").read_text()[-2000:]
@@ -143,3 +152,13 @@ def test_two_node_cluster_trains_verifies_weights_resumes_and_refuses_too_many_a
         "lower them or add nodes")
     err = (tmp_path / "none.err").read_text().strip().splitlines()
     assert rc["none"] == 2 and err[-1].startswith("error: --ray-address 127.0.0.1:6398: nothing answers there")
+    # main-job episodes as Ray tasks on the two nodes: the numbers of one process, step by step
+    assert int((tmp_path / "sim.rc").read_text()) == 0, (tmp_path / "sim.err").read_text()[-2000:]
+    a, b = json.loads((tmp_path / "sim.json").read_text()), json.loads(one.read_text())
+    assert a["ray_address"] == "127.0.0.1:6390" and b["ray_address"] is None
+    strip = lambda st: {k: v for k, v in st.items() if not k.endswith("wall_s")}  # noqa: E731
+    ea, eb = a["episodes_detail"]["heuristic"], b["episodes_detail"]["heuristic"]
+    assert [e["episode"] for e in ea] == [0, 1]
+    for x, y in zip(ea, eb):
+        assert (x["exec_su"], x["planned_su"], x["end"]) == (y["exec_su"], y["planned_su"], y["end"])
+        assert [strip(s) for s in x["steps"]] == [strip(s) for s in y["steps"]]
