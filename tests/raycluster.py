@@ -52,8 +52,3 @@ def finish(proc: subprocess.Popen, timeout: float = 420) -> subprocess.Completed
         proc.kill()
         raise
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-
-
-def in_namespace(script: str, timeout: float = 420) -> subprocess.CompletedProcess:
-    """start_in_namespace, then wait for it."""
-    return finish(start_in_namespace(script), timeout)
