@@ -63,6 +63,13 @@ class Setup:
     calibration_error: str = "none"  # --calibration-error: how far perception's T_bin_cam is off the camera's, KIND:AMOUNT
     region_mm: float = 0.0      # twin.perception.Perception(region_m=...): each region of the plan reads as one surface; 0 = off
     mask: str = "env"           # learned policies: what blocks their infeasible actions (agents.learned.MASK_MODES)
+    motion: tuple = ()          # --motion: (MotionSpec field, value) pairs in place of twin.motion.MotionSpec's defaults
+
+    def motion_spec(self):
+        """The twin's twin.motion.MotionSpec: its defaults with this setup's --motion values."""
+        from twin.motion import motion_spec
+
+        return motion_spec(dict(self.motion))
 
 
 def make_perception(setup: Setup):
@@ -476,7 +483,7 @@ def run_episode(setup: Setup, policy_name: str, policy, episode: int, recorder: 
     own_cell = cell is None
     if own_cell:
         cell = TwinCell(setup.twin_set, setup.calibration, setup.noise, setup.max_boxes, rgb=recorder.on,
-                        profile=setup.profile)
+                        profile=setup.profile, motion=setup.motion_spec())
     cell.reset(episode, seq, setup.seed)
     perception = perception or make_perception(setup)
     # the decision batch (perceived map) and the planned replay (true grid), both on episode `episode`
@@ -732,9 +739,9 @@ def format_table(doc: dict) -> str:
 
 
 RESUME_KEYS = ("boxes", "rules", "rotation", "seed", "noise", "calibration", "calibration_error", "max_boxes", "buffer",
-               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm", "region_mm", "mask")
+               "lookahead", "opening", "track_bin", "frames", "profile", "anchor_mm", "region_mm", "mask", "motion")
 RESUME_DEFAULTS = {"frames": 1, "profile": "ideal", "anchor_mm": 0.0, "calibration_error": "none", "region_mm": 0.0,
-                   "mask": "env"}  # keys that files written before them lack
+                   "mask": "env", "motion": {}}  # keys that files written before them lack
 
 
 def trace_line(policy: str, setup: Setup, r: EpisodeResult) -> dict:
@@ -878,13 +885,19 @@ def make_setup(args) -> Setup:
     error = getattr(args, "calibration_error", "none") or "none"
     if error != "none":
         cal = replace(cal, T_bin_cam=calibration_offset(cal.T_bin_cam, error))
+    from twin.motion import motion_overrides
+
+    try:
+        motion = motion_overrides(getattr(args, "motion", None) or [])
+    except ValueError as e:
+        raise RealSimError(f"--motion {e}") from None
     why = bin_mismatch(cal, grid_set)
     if why:
         raise RealSimError(f"--boxes {args.boxes}: {why}; use a box set for that bin (env2r, env2) or a --calibration "
                            f"measured for this one")
     return Setup(grid_set, twin_set, index, rs, args.seed, noise, str(args.noise), cal, args.max_boxes, args.buffer,
                  args.lookahead, args.opening == "on", getattr(args, "track_bin", "off") == "on", frames, profile,
-                 anchor, error, region, getattr(args, "mask", "env"))
+                 anchor, error, region, getattr(args, "mask", "env"), tuple(motion.items()))
 
 
 def grid_episode(policy, setup: Setup, episode: int) -> tuple[float, float]:

@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="real",
                    help="how imperfect the cell is: ideal, real or a profile JSON file (twin.profile, "
                         "assets/cell/profiles.json; docs/main-job.md, 'Cell profiles') (default: %(default)s)")
+    p.add_argument("--motion", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="the pick-and-place's speeds and clearances in place of twin.motion.MotionSpec's defaults, each in "
+                        "its field's unit (e.g. nudge_margin=1: every nudge the full 1.5 mm; docs/main-job.md)")
     p.add_argument("--calibration", default=None, help="boxtwin.calibration/1 file for perception (default: assets/calibration/default.json)")
     p.add_argument("--calibration-error", default="none", metavar="KIND:AMOUNT",
                    help="perception's T_bin_cam off the camera's by a known amount, the camera staying where it is (as a "
@@ -151,7 +154,7 @@ def _run(args, setup, pool) -> dict:
            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
            "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
-           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "mask": setup.mask, "rrd": rrd,
+           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "mask": setup.mask, "motion": dict(setup.motion), "rrd": rrd,
            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
     done = load_partial(args.json, doc) if args.resume else {}

@@ -57,7 +57,7 @@ def label(kind: str, p: tuple[str, float]) -> str:
 
 
 SWEEP_RESUME_KEYS = ("sweep", "boxes", "rules", "seed", "episodes", "noise", "calibration", "max_boxes", "track_bin", "frames",
-                     "opening", "profile", "anchor_mm", "region_mm")
+                     "opening", "profile", "anchor_mm", "region_mm", "motion")
 
 
 def point_setup(kind: str, p: tuple[str, float], setup):
@@ -79,7 +79,7 @@ def point_setup(kind: str, p: tuple[str, float], setup):
 
 def finished(path: Path, doc: dict) -> tuple[list[dict], float]:
     """Rows of a killed sweep's JSON written with the same settings (--resume), and the wall time [s] they took."""
-    old = read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0, "region_mm": 0.0}) or {}
+    old = read_resume(path, doc, SWEEP_RESUME_KEYS, {"anchor_mm": 0.0, "region_mm": 0.0, "motion": {}}) or {}
     return list(old.get("rows", [])), float(old.get("wall_s", 0.0))
 
 
@@ -113,6 +113,7 @@ def sweep(args, out_json: Path | None = None) -> dict:
     doc["track_bin"] = setup.track_bin
     doc["frames"], doc["opening"], doc["anchor_mm"] = setup.frames, setup.opening, setup.anchor_mm
     doc["region_mm"] = setup.region_mm
+    doc["motion"] = dict(setup.motion)
     rows, before_s = finished(out_json, doc) if args.resume and out_json else ([], 0.0)
     done = {(r["point"], r["policy"]): r for r in rows}
     t0 = time.perf_counter()

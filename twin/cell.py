@@ -110,13 +110,16 @@ class Cell(Protocol):
 class TwinCell:
     """The twin (twin.task.PackingTwin) as a Cell: MuJoCo physics, the rendered D435i with its depth noise.
     rgb: also render the colour stream with every frame (for a recording); profile: twin.profile.CellProfile or
-    its name (default ideal), how imperfect the cell is."""
+    its name (default ideal), how imperfect the cell is; motion: twin.motion.MotionSpec of the pick-and-place
+    (default: its defaults)."""
 
-    def __init__(self, box_set: BoxSet, calibration, noise, max_boxes: int, rgb: bool = False, profile=None):
+    def __init__(self, box_set: BoxSet, calibration, noise, max_boxes: int, rgb: bool = False, profile=None,
+                 motion=None):
         from twin.profile import load_profile
 
         self.box_set, self.calibration, self.noise, self.max_boxes = box_set, calibration, noise, int(max_boxes)
         self.profile = load_profile(profile)
+        self.motion = motion
         self.rgb = bool(rgb)
         self.twin = None
         self._cam = self._rgb_cam = None
@@ -140,7 +143,7 @@ class TwinCell:
         self.close()
         twin_seed, noise_seed = episode_seeds(seed, episode)
         self.twin = tw = PackingTwin(self.box_set, seed=twin_seed, max_boxes=self.max_boxes, sequence=sequence,
-                                     profile=self.profile)
+                                     profile=self.profile, motion=self.motion)
         self._noise_rng = np.random.default_rng(noise_seed)
         self._cam = CameraRenderer(tw.m, tw.h.camera)
         self._exact = None  # (physics state, exact depth) of the last render: frames of a still scene share it

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields, replace
 
 import mink
 import mujoco
@@ -179,6 +180,40 @@ class MotionSpec:
     ik_dt: float = 0.02
     servo_tol: float = 5e-4
     ik_tol: float = 1e-3
+
+
+POSITIVE_MOTION = ("tool_speed", "vertical_speed", "touch_speed", "wrist_speed", "guard_speed", "wall_guard_speed", "ik_dt",
+                   "servo_tol", "ik_tol")  # MotionSpec fields that must be > 0 (a speed or period of 0 never arrives)
+
+
+def motion_overrides(items: list[str] | tuple[str, ...]) -> dict[str, float | int]:
+    """`KEY=VALUE` strings (e.g. `nudge_margin=1`) as {MotionSpec field: value}, each value in the field's unit
+    (docstring of MotionSpec). ValueError (one line) names an unknown field with the valid ones, or a value that is
+    not a finite number >= 0 (> 0 for POSITIVE_MOTION; a whole number for max_nudges)."""
+    kinds = {f.name: f.type for f in fields(MotionSpec)}
+    out: dict[str, float | int] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{item!r} is not KEY=VALUE (e.g. nudge_margin=1)")
+        if key not in kinds:
+            raise ValueError(f"no motion setting {key!r}; choose from {', '.join(kinds)}")
+        try:
+            v = int(value) if kinds[key] in (int, "int") else float(value)
+        except ValueError:
+            what = "a whole number" if kinds[key] in (int, "int") else "a number"
+            raise ValueError(f"{key}={value}: {what} >= 0 is needed") from None
+        if not math.isfinite(v) or v < 0 or (v == 0 and key in POSITIVE_MOTION):
+            raise ValueError(f"{key}={value}: a finite value {'> 0' if key in POSITIVE_MOTION else '>= 0'} is needed")
+        if key in out:
+            raise ValueError(f"{key} is given twice")
+        out[key] = v
+    return out
+
+
+def motion_spec(overrides: dict[str, float | int] | None = None) -> MotionSpec:
+    """The default MotionSpec with `overrides` (motion_overrides' result) in place."""
+    return replace(MotionSpec(), **(overrides or {}))
 
 
 class MoveStatus:

@@ -262,6 +262,24 @@ def test_opening_flag_reaches_perception(tmp_path, monkeypatch):
     assert json.loads(js.read_text())["opening"] is True and True in seen
 
 
+def test_motion_values_reach_the_twin_and_the_json(tmp_path, monkeypatch):
+    """--motion nudge_margin=1 max_nudges=2 builds the episode's twin with those MotionSpec values (the rest its
+    defaults), records them, and a resume with other values is refused."""
+    from twin import task as tt
+    from twin.motion import MotionSpec
+
+    seen = []
+    init = tt.PackingTwin.__init__
+    monkeypatch.setattr(tt.PackingTwin, "__init__", lambda self, *a, **k: (seen.append(k.get("motion")), init(self, *a, **k))[1])
+    js = tmp_path / "motion.json"
+    argv = ["--policy", "heuristic", *SHORT, "--max-boxes", "1", "--rrd", "none", "--json", str(js),
+            "--motion", "nudge_margin=1", "max_nudges=2"]
+    assert real_sim.main(argv) == 0
+    assert seen == [MotionSpec(nudge_margin=1.0, max_nudges=2)]
+    assert json.loads(js.read_text())["motion"] == {"nudge_margin": 1.0, "max_nudges": 2}
+    assert real_sim.main([*argv[:-1], "--resume"]) == 2  # the file holds max_nudges=2 as well
+
+
 def test_calibration_error_reaches_perception_not_the_camera(tmp_path, monkeypatch):
     """--calibration-error shift_x:5 hands perception a T_bin_cam 5 mm off along the bin's x (a --sweep calibration
     point); the calibration file's pose stays, and the JSON records the error."""

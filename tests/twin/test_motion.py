@@ -78,3 +78,19 @@ def test_servos_track_a_cartesian_move():
 def test_speed_scale_is_validated():
     with pytest.raises(ValueError, match="speed_scale"):
         ArmIK(build_ik_model(), speed_scale=0)
+
+
+def test_motion_overrides_parse_and_refuse():
+    from twin.motion import MotionSpec, motion_overrides, motion_spec
+
+    got = motion_overrides(["nudge_margin=1", "max_nudges=0", "press=0"])
+    assert got == {"nudge_margin": 1.0, "max_nudges": 0, "press": 0.0} and isinstance(got["max_nudges"], int)
+    assert motion_spec(got) == MotionSpec(nudge_margin=1.0, max_nudges=0, press=0.0) and motion_spec() == MotionSpec()
+    for bad, msg in ((["max_nudges=1.5"], "max_nudges=1.5: a whole number >= 0 is needed"),
+                     (["nudge=-0.001"], "nudge=-0.001: a finite value >= 0 is needed"),
+                     (["settle=inf"], "settle=inf: a finite value >= 0 is needed"),
+                     (["ik_dt=0"], "ik_dt=0: a finite value > 0 is needed"),
+                     (["nudge=1", "nudge=2"], "nudge is given twice")):
+        with pytest.raises(ValueError) as e:
+            motion_overrides(bad)
+        assert str(e.value) == msg
