@@ -57,6 +57,12 @@ def profile_loss_table(doc: dict) -> list[str]:
             + ".", ""]
     return out
 
+def _motion(doc: dict) -> str:
+    """The heading's words for a run's --motion values (none: the empty string)."""
+    m = doc.get("motion") or {}
+    return (", motion " + " ".join(f"{k}={v:g}" for k, v in m.items())) if m else ""
+
+
 def _load(path: Path) -> dict:
     try:
         return json.loads(path.read_text())
@@ -220,6 +226,7 @@ def render(results: Path = RESULTS) -> str:
         extra += ", opening on" if doc.get("opening") else ""
         extra += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
         extra += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
+        extra += _motion(doc)
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}{extra}", "", f"`{doc['command']}`", "",
                 "```", format_table(doc), "```", ""]
     bench = [_load(f) for f in sorted(results.glob("bench_perception_*.json"))]
@@ -246,6 +253,7 @@ def render(results: Path = RESULTS) -> str:
         opened = ", opening on" if doc.get("opening") else ""
         opened += f", plan anchor {doc['anchor_mm']:g} mm" if doc.get("anchor_mm") else ""
         opened += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
+        opened += _motion(doc)
         out += [f"## Robustness sweep of the main job: {doc['sweep']}, rim tracking {'on' if doc.get('track_bin') else 'off'}{fused}{opened}"
                 + (f", profile {doc['profile']}" if doc["sweep"] != "profile" and doc.get("profile", "ideal") != "ideal" else "")
                 + (f", {doc['episodes']} episodes" if doc["episodes"] != 10 else "")
