@@ -57,6 +57,7 @@ def profile_loss_table(doc: dict) -> list[str]:
             + ".", ""]
     return out
 
+
 def _motion(doc: dict) -> str:
     """The heading's words for a run's --motion values (none: the empty string)."""
     m = doc.get("motion") or {}

@@ -8,9 +8,9 @@ camera bracket. The output is a joint set-point stream for the position servos (
 """
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
-import math
 from dataclasses import dataclass, fields, replace
 
 import mink
@@ -198,11 +198,11 @@ def motion_overrides(items: list[str] | tuple[str, ...]) -> dict[str, float | in
             raise ValueError(f"{item!r} is not KEY=VALUE (e.g. nudge_margin=1)")
         if key not in kinds:
             raise ValueError(f"no motion setting {key!r}; choose from {', '.join(kinds)}")
+        whole = kinds[key] in (int, "int")  # the annotation, a string under postponed evaluation
         try:
-            v = int(value) if kinds[key] in (int, "int") else float(value)
+            v = int(value) if whole else float(value)
         except ValueError:
-            what = "a whole number" if kinds[key] in (int, "int") else "a number"
-            raise ValueError(f"{key}={value}: {what} >= 0 is needed") from None
+            raise ValueError(f"{key}={value}: {'a whole number' if whole else 'a number'} >= 0 is needed") from None
         if not math.isfinite(v) or v < 0 or (v == 0 and key in POSITIVE_MOTION):
             raise ValueError(f"{key}={value}: a finite value {'> 0' if key in POSITIVE_MOTION else '>= 0'} is needed")
         if key in out:
