@@ -130,40 +130,45 @@ def run(args) -> dict:
     setup = make_setup(args)
     if args.resume and not args.json:
         raise RealSimError("--resume needs --json PATH (the partial results to continue)")
+    doc = _header(args, setup)
+    done = load_partial(args.json, doc) if args.resume else {}  # a bad partial file fails before any process starts
     # the worker processes start now and import the episode code while this process loads the agents
     n_jobs = len(check_policies(args, setup)) * args.episodes
     early = min(args.workers, n_jobs) if not args.ray_address else 1
     pool = Workers(early, preload=("eval.episodes",)) if early > 1 else None
     try:
-        return _run(args, setup, pool)
+        return _run(args, setup, pool, doc, done)
     finally:
         if pool is not None:
             pool.close()
 
 
-def _run(args, setup, pool) -> dict:
+def _header(args, setup) -> dict:
+    """The run's JSON document before any episode: its command and settings (RESUME_KEYS among them)."""
+    rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
+    return {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
+            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
+            "rotation": "on" if setup.ruleset.rules.rotation else "off",
+            "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
+            "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
+            "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
+            "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "mask": setup.mask, "motion": dict(setup.motion), "rrd": rrd,
+            "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
+
+
+def _run(args, setup, pool, doc: dict, done: dict) -> dict:
     from tqdm import tqdm
 
     from eval.parallel import job_stream
 
-    rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
     cache: dict = {}
-    doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
-           "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
-           "rotation": "on" if setup.ruleset.rules.rotation else "off",
-           "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
-           "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,
-           "lookahead": setup.lookahead, "opening": setup.opening, "track_bin": setup.track_bin, "frames": setup.frames,
-           "profile": setup.profile.name, "anchor_mm": setup.anchor_mm, "region_mm": setup.region_mm, "mask": setup.mask, "motion": dict(setup.motion), "rrd": rrd,
-           "paper_env2r": PAPER_ENV2R, "policies": {}, "agents": {}, "episodes_detail": {}}
     runnable = resolve_policies(args, setup, cache, doc)
-    done = load_partial(args.json, doc) if args.resume else {}
     results = {n: [r for r in done.get(n, []) if r.episode < args.episodes] for n in runnable}
     todo = [(n, e) for n in runnable for e in range(len(results[n]), args.episodes)]
     workers = min(args.workers, len(todo)) if todo else 1
     doc["workers"] = workers
     doc["ray_address"] = args.ray_address
-    recorder = Recorder(rrd, args.spawn)
+    recorder = Recorder(doc["rrd"], args.spawn)
     recorder.layout(runnable)
 
     def in_process(job):
