@@ -7,12 +7,13 @@ The grid sees a catalogue box's sides rounded up to whole cells.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+
+from agents.jsonfile import JsonFileError, read_json
 
 BOXES_DIR = Path(__file__).resolve().parent.parent / "assets" / "boxes"
 SCHEMA = "boxtwin.boxset/1"
@@ -159,9 +160,7 @@ def load_box_set(name_or_path: str | Path) -> BoxSet:
         if not p.is_file():
             raise BoxSetError(f"box set file {s!r} not found: choose one of {', '.join(BUILTIN)} or give an existing .json path")
     try:
-        data = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise BoxSetError(f"box set {p}: not valid JSON ({e.msg} at line {e.lineno}); fix the file") from None
-    except OSError as e:
-        raise BoxSetError(f"box set {p}: cannot read ({e.strerror})") from None
+        data = read_json(p)
+    except JsonFileError as e:
+        raise BoxSetError(f"box set {p}: {e}; fix the file or choose one of {', '.join(BUILTIN)}") from None
     return parse_box_set(data, str(p), str(p))

@@ -16,7 +16,6 @@ writes a small checkpoint (no optimiser state) and its JSON card with the SU it 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -371,7 +370,9 @@ def export(src: str, out: str, command: str, episodes: int = 256, seed: int = 20
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m agents.learned", description="Export a trained checkpoint for shipping.")
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m agents.learned", description="Export a trained checkpoint for shipping.")
     sub = p.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("export", help="strip a run checkpoint and write it with a JSON card")
     e.add_argument("src")

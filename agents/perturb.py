@@ -23,13 +23,14 @@ whose perceived map leaves no placement for the box ends there (the twin's ``no_
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
+
+from agents.jsonfile import JsonFileError, read_json
 
 CLASSES = ("flat", "edge", "foot", "wall")
 LEVELS = (-2, -1, 0, 1, 2)  # perceived minus true, in grid levels; larger errors are counted at +-2
@@ -143,12 +144,10 @@ def load_errors(name: str, path: str | Path | None = None) -> HeightmapErrors:
     if path is None and Path(name).suffix == ".json":
         p, name = Path(name), ""
     try:
-        doc = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise PerturbError(f"perception error file {p} not found; measure one with python -m eval.perception_errors") from None
-    except json.JSONDecodeError as e:
-        raise PerturbError(f"perception error file {p} is not JSON ({e.msg}, line {e.lineno})") from None
-    if doc.get("format") != FORMAT:
+        doc = read_json(p)
+    except JsonFileError as e:
+        raise PerturbError(f"perception error file {p}: {e}; measure one with python -m eval.perception_errors") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise PerturbError(f"{p}: 'format' must be {FORMAT!r}")
     models = doc.get("models", {})
     if not name:

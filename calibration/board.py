@@ -215,9 +215,9 @@ def _atomic_write(path: Path, payload: bytes) -> None:
 
 
 if __name__ == "__main__":
-    import argparse
+    from agents.cli import Parser
 
-    p = argparse.ArgumentParser(description="Write the ChArUco board textures and MJCF files.")
+    p = Parser(description="Write the ChArUco board textures and MJCF files.")
     p.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "assets" / "calibration"))
     args = p.parse_args()
     for s in PRESETS.values():

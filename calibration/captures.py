@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from agents.jsonfile import JsonFileError, read_json
 from calibration.errors import CalibrationError
 
 SCHEMA = "boxtwin.captures/1"
@@ -91,10 +92,10 @@ def load(path: str | Path, min_views: int = 10, min_poses: int = 10) -> Captures
         raise CalibrationError(f"--captures {d}: no {MANIFEST} there; write one as docs/twin.md describes, or save the "
                                "twin's with calibration.run --save-captures DIR")
     try:
-        doc = json.loads(m.read_text())
-    except json.JSONDecodeError as e:
-        raise CalibrationError(f"{m}: not JSON ({e.msg}, line {e.lineno})") from None
-    if doc.get("schema") != SCHEMA:
+        doc = read_json(m)
+    except JsonFileError as e:
+        raise CalibrationError(f"{m}: {e}; fix it as docs/twin.md describes") from None
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise CalibrationError(f"{m}: schema {doc.get('schema')!r}, expected {SCHEMA!r}")
     for key in ("intrinsics", "bin", "handeye"):
         if key not in doc:

@@ -18,7 +18,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
 
-import argparse
 import json
 import sys
 import time
@@ -227,7 +226,9 @@ def plot(hm_rows: list[HeightmapRow], su_rows: list[SuRow] | None, path: Path) -
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m calibration.sensitivity", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m calibration.sensitivity", description=__doc__.splitlines()[0])
     ap.add_argument("--out-dir", default="runs/sensitivity")
     ap.add_argument("--noise", default="default", help="twin depth noise: none, default, high or a file")
     ap.add_argument("--frames", type=int, default=3, help="noisy depth frames per perturbation (heightmap error)")

@@ -13,7 +13,6 @@ every episode's score, so intervals and tables can be recomputed. Choose a row b
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shlex
 import subprocess
@@ -126,7 +125,9 @@ def table(doc: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.ablate", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.ablate", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="env2")
     p.add_argument("--rules", default="paper")
     p.add_argument("--algo", default="ppo", choices=ALGOS[:2])

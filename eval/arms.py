@@ -15,12 +15,12 @@ Exit status: 0 on success, 2 on bad arguments (one-line error).
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
 
 from agents.cli import Parser, output_path, seed
+from agents.jsonfile import JsonFileError, read_json
 
 
 class ArmsError(ValueError):
@@ -49,7 +49,12 @@ def parse_arm(text: str) -> tuple[str, list[tuple[Path, Path]]]:
 
 def sweep_episodes(path: Path, checkpoint: Path) -> tuple[dict[str, list[float]], dict]:
     """(per noise point the h2rl episodes' executed SU [%], the document) of a sweep JSON that ran `checkpoint`."""
-    doc = json.loads(path.read_text())
+    try:
+        doc = read_json(path)
+    except JsonFileError as e:
+        raise ArmsError(f"sweep JSON {path}: {e}; rerun python -m eval.real_sim --sweep noise --json {path}") from None
+    if not isinstance(doc, dict) or "rows" not in doc:
+        raise ArmsError(f"sweep JSON {path}: not an eval.real_sim --sweep JSON; pair each checkpoint with its own sweep")
     ran = doc.get("agents", {}).get("h2rl", {}).get("checkpoint")
     if ran is None or Path(ran).resolve() != checkpoint.resolve():
         raise ArmsError(f"{path} ran h2rl from {ran}, not {checkpoint}; pair each checkpoint with its own sweep")

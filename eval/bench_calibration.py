@@ -8,7 +8,6 @@ per noise level, the median and worst error of each estimate beside its target.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -25,10 +24,11 @@ TARGETS = {  # noise level -> (focal %, T mm, T deg, noise rel)
 
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from agents.cli import Parser
     from calibration.errors import CalibrationError
     from calibration.run import run
 
-    ap = argparse.ArgumentParser(prog="python -m eval.bench_calibration", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m eval.bench_calibration", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--noise", nargs="+", default=["none", "default"])
     ap.add_argument("--ir-noise", type=float, default=0.0, help="IR image read noise [grey levels]")

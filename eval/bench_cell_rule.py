@@ -10,7 +10,6 @@ scores the levels against the true map under the same rule.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -86,7 +85,9 @@ def score(frames, calibration, bin_cells, cell_m, variant) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m eval.bench_cell_rule", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m eval.bench_cell_rule", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=10, help="episodes per policy (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--policy", nargs="+", default=["h2rl", "heuristic"])

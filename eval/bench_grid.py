@@ -9,7 +9,6 @@ The batched env runs on both grid paths (``agents.grid_kernel``): the compiled C
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -107,7 +106,9 @@ def bench_numpy(env: str, B: int, seconds: float) -> float:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.bench_grid", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.bench_grid", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=3.0, help="time per measurement in [s]")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     p.add_argument("--sizes", default="1,256,4096")

@@ -16,7 +16,6 @@ rendering, noise and perception.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -145,7 +144,9 @@ def cell_scene(box_set, placed: list[Placed], seed: int = 0, settle_s: float = 0
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m eval.bench_perception", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m eval.bench_perception", description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20, help="scenes to render (default %(default)s)")
     ap.add_argument("--boxes", type=int, default=14, help="boxes per scene (default %(default)s)")
     ap.add_argument("--noise", default="default", help=f"preset {list(PRESETS)} or a noise JSON file")

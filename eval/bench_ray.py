@@ -11,7 +11,6 @@ column is Ray against direct, measured in the same run.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import secrets
 import shlex
@@ -23,7 +22,9 @@ INSIDE = "BOXTWIN_BENCH_RAY_NS"
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.bench_ray", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.bench_ray", description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="+", default=["env1", "env2"])
     p.add_argument("--iterations", type=int, default=4, help="batches per row; the first is warm-up (>= 2)")
     p.add_argument("--num-envs", type=int, default=128, help="envs per collector actor (direct: twice as many)")

@@ -13,8 +13,6 @@ same env, measured in the same run.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import shlex
 import subprocess
@@ -84,7 +82,9 @@ def markdown(doc: dict) -> str:
 
 def main(argv=None, command: str | None = None) -> int:
     """command: what the JSON records as the command (default: this module's own command line)."""
-    p = argparse.ArgumentParser(prog="python -m eval.bench_train", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.bench_train", description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="+", default=["env1", "env2"])
     p.add_argument("--rules", default="paper", help="rule set the runs train under (default: paper)")
     p.add_argument("--iterations", type=int, default=4, help="batches per configuration; the first is warm-up (>= 2)")
@@ -100,7 +100,13 @@ def main(argv=None, command: str | None = None) -> int:
     p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON as a table and exit")
     args = p.parse_args(argv)
     if args.markdown:
-        print(markdown(json.loads(Path(args.markdown).read_text())), end="")
+        from agents.jsonfile import JsonFileError, read_json
+
+        try:
+            doc = read_json(args.markdown)
+        except JsonFileError as e:
+            p.error(f"--markdown {args.markdown}: {e}; pass a JSON that --json wrote")
+        print(markdown(doc), end="")
         return 0
     if args.iterations < 2:
         p.error("--iterations must be >= 2 (the first batch is warm-up)")

@@ -13,7 +13,6 @@ Prints a JSON summary (and writes it atomically to --out); exit 1 when a target 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -146,7 +145,9 @@ def ik_convergence():
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m eval.bench_twin", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m eval.bench_twin", description=__doc__.splitlines()[0])
     ap.add_argument("--placements", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--noise", default="default", help="D435i noise preset: none, default, high")

@@ -13,7 +13,6 @@ the comparison can include what the teacher cost.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -112,7 +111,9 @@ def plot(runs: list[tuple[str, list[Path]]], out: Path, hlines: list[tuple[str, 
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m eval.curves", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.curves", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", action="append", required=True, metavar="LABEL=DIR[,DIR...]",
                    help="a run folder to plot, or one per seed separated by commas (repeatable)")
     p.add_argument("--hline", action="append", default=[], metavar="LABEL=SU", help="a reference SU in [0, 1], e.g. heuristic=0.375")

@@ -8,7 +8,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
 
-import json
 import sys
 import time
 from collections import Counter
@@ -20,6 +19,7 @@ import torch
 
 from agents.boxes import BoxSet, BoxSetError, load_box_set
 from agents.checkpoint import checkpoint_digest
+from agents.jsonfile import JsonFileError, read_json
 from agents.plugin import PluginError, is_plugin
 from agents.policy import LEARNED_POLICIES, POLICIES, get_ruleset, make_policy
 from agents.stats import mean_sem
@@ -772,9 +772,11 @@ def read_resume(path, doc: dict, keys, defaults: dict | None = None) -> dict | N
     if not p.is_file():
         return None
     try:
-        old = json.loads(p.read_text())
-    except json.JSONDecodeError:
-        raise RealSimError(f"--resume: {path} is not valid JSON; delete it or pass another --json") from None
+        old = read_json(p)
+    except JsonFileError as e:
+        raise RealSimError(f"--resume: {path}: {e}; delete it or pass another --json") from None
+    if not isinstance(old, dict):
+        raise RealSimError(f"--resume: {path} is not a run's JSON object; delete it or pass another --json")
     defaults = defaults or {}
     diff = [k for k in keys if old.get(k, defaults.get(k)) != doc.get(k)]
     if diff:

@@ -18,9 +18,10 @@ saved JSON without evaluating.
 from __future__ import annotations
 
 import csv
-import json
 import sys
 from pathlib import Path
+
+from agents.jsonfile import JsonFileError, read_json
 
 CLASSIC = ("heuristic", "dblf", "hm-min")
 
@@ -220,7 +221,10 @@ def main(argv=None) -> int:
 
     keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)
     if a.markdown:
-        doc = json.loads(Path(a.markdown).read_text())
+        try:
+            doc = read_json(a.markdown)
+        except JsonFileError as e:
+            p.error(f"--markdown {a.markdown}: {e}; pass a JSON that --out wrote")
         print(markdown(doc, summarise(doc)), end="")
         return 0
     runs = parse_runs(p, a.run)

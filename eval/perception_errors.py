@@ -16,11 +16,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the caller chose a backend
 
-import json
 import sys
 
 import numpy as np
 
+from agents.jsonfile import JsonFileError, read_json
 from agents.perturb import CLASSES, DEFAULT_FILE, FORMAT, LEVELS, HeightmapErrors, cell_classes
 
 _CACHE: dict = {}
@@ -105,11 +105,11 @@ def main(argv=None) -> int:
     doc = {"format": FORMAT, "models": {}}
     if args.out.exists():
         try:
-            doc = json.loads(args.out.read_text())
-        except json.JSONDecodeError as e:
-            print(f"error: --out {args.out} is not JSON ({e.msg}); give a new file or a model file", file=sys.stderr)
+            doc = read_json(args.out)
+        except JsonFileError as e:
+            print(f"error: --out {args.out}: {e}; give a new file or a model file", file=sys.stderr)
             return 2
-        if doc.get("format") != FORMAT:
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             print(f"error: --out {args.out} is not a {FORMAT} file; give a new file or a model file", file=sys.stderr)
             return 2
     jobs = [(setup, n, e, args.checkpoint if n in LEARNED_POLICIES else None, args.device)

@@ -11,9 +11,10 @@ Progress goes to stderr per seed; finished seeds are kept in --out, so a killed 
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
+
+from agents.jsonfile import JsonFileError, read_json
 
 
 def _su(policy, bs, episodes, seed, rules) -> list[float]:
@@ -98,7 +99,10 @@ def main(argv=None) -> int:
             "su_metric": "volume", "planner": {"candidates": a.candidates, "samples": a.plan, "horizon": a.horizon}}
     doc = {**head, "runs": {}}
     if a.out.is_file():  # resume: keep finished seeds of the same settings
-        old = json.loads(a.out.read_text())
+        try:
+            old = read_json(a.out)
+        except JsonFileError as e:
+            p.error(f"--out {a.out}: {e}; delete it or pass another --out")
         if all(old.get(k) == head[k] for k in head if k != "command"):
             doc["runs"] = old.get("runs", {})
     for label, paths in runs.items():

@@ -8,7 +8,6 @@ literal reading first, then the readings ranked by RMS distance to the paper's f
 """
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 import sys
@@ -49,7 +48,9 @@ def sweep(episodes: int, seed: int):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.readings", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python -m eval.readings", description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--top", type=int, default=12)

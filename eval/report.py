@@ -13,10 +13,10 @@ set beside ours on the same rule set.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
+from agents.jsonfile import JsonFileError, read_json
 from agents.stats import fmt_interval
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,9 +66,9 @@ def _motion(doc: dict) -> str:
 
 def _load(path: Path) -> dict:
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SystemExit(f"error: {path}: cannot read it as JSON ({type(e).__name__}); rerun the command that writes it")
+        return read_json(path)
+    except JsonFileError as e:
+        raise SystemExit(f"error: {path}: {e}; rerun the command that writes it")
 
 
 def _cap_table(doc: dict) -> str:
@@ -267,7 +267,7 @@ def render(results: Path = RESULTS) -> str:
     from agents.perturb import CLASSES, DEFAULT_FILE, LEVELS
 
     if DEFAULT_FILE.is_file():
-        models = json.loads(DEFAULT_FILE.read_text())["models"]
+        models = read_json(DEFAULT_FILE)["models"]
         out += ["## What perception gets wrong, by class of cell", "",
                 f"`{DEFAULT_FILE.relative_to(DEFAULT_FILE.parents[2])}`, written by `python -m eval.perception_errors` "
                 "(the commands below): every perceived heightmap of main-job episodes against the true one, cells classed "

@@ -17,11 +17,12 @@ compared runs' episodes) is then reported, with the paired difference against th
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from agents.jsonfile import JsonFileError, read_json
 
 EPISODES = ("boxes", "rules", "seed", "max_boxes")  # what fixes the box sequences: shared with a --reference cell
 SAME = ("boxes", "rules", "seed", "noise", "profile", "anchor_mm", "opening", "frames", "max_boxes", "lookahead", "buffer",
@@ -44,8 +45,11 @@ def _load(spec: str) -> tuple[str, dict, str]:
     p = Path(path)
     if not p.is_file():
         raise CompareError(f"{path}: no such file; write it with `python -m eval.real_sim ... --json {path}`")
-    doc = json.loads(p.read_text())
-    if policy not in doc.get("episodes_detail", {}):
+    try:
+        doc = read_json(p)
+    except JsonFileError as e:
+        raise CompareError(f"{path}: {e}; write it with `python -m eval.real_sim ... --json {path}`") from None
+    if not isinstance(doc, dict) or policy not in doc.get("episodes_detail", {}):
         raise CompareError(f"{path}: no policy {policy!r}; it holds {', '.join(doc.get('episodes_detail', {})) or 'none'}")
     return path, doc, policy
 

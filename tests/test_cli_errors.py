@@ -10,7 +10,7 @@ import pytest
 SENTINEL = "already here\n"
 
 # (module, argv, what the one line must name); {out} is a file that already exists, {dir} an existing folder,
-# {huge} a box set with a 100 m bin
+# {huge} a box set with a 100 m bin, {binary} a .json file that is not UTF-8 text
 CASES = [
     # output paths: a folder, a missing folder, a read-only folder
     ("eval.grid", ["--trace", "{dir}"], "directory"),
@@ -95,6 +95,18 @@ CASES = [
     ("eval.grid", ["--env", "{huge}", "--episodes", "10"], "GiB"),
     ("agents.train", ["ppo", "--env", "{huge}"], "GiB"),
     ("eval.real_sim", ["--boxes", "{huge}"], "calibration"),
+    # input files that are not JSON text (agents.jsonfile.read_json behind every loader)
+    ("eval.real_sim", ["--noise", "{binary}"], "not a UTF-8 text file"),
+    ("eval.real_sim", ["--profile", "{binary}"], "not a UTF-8 text file"),
+    ("eval.real_sim", ["--calibration", "{binary}"], "not a UTF-8 text file"),
+    ("eval.real_sim", ["--boxes", "{binary}"], "not a UTF-8 text file"),
+    ("eval.real_sim", ["--json", "{binary}", "--resume"], "--resume"),
+    ("eval.grid", ["--env", "{binary}"], "not a UTF-8 text file"),
+    ("eval.grid", ["--perturb", "{binary}"], "not a UTF-8 text file"),
+    ("eval.arms", ["--arm", "a=agents/checkpoints/env2_student.pt@{binary}", "--out", "{dir}/a.json"], "not a UTF-8 text file"),
+    ("eval.bench_train", ["--markdown", "{binary}"], "not a UTF-8 text file"),
+    ("eval.learners", ["--markdown", "{binary}"], "not a UTF-8 text file"),
+    ("eval.twin_compare", ["--base", "{binary}:h2rl", "--seeds", "{binary}:h2rl", "{binary}:h2rl"], "not a UTF-8 text file"),
 ]
 
 HUGE = {"name": "huge", "schema": "boxtwin.boxset/1", "description": "a 100 m bin", "source": "tests/test_cli_errors.py",
@@ -106,7 +118,9 @@ def _fill(argv, tmp_path):
     out.write_text(SENTINEL)
     huge = tmp_path / "huge.json"
     huge.write_text(json.dumps(HUGE))
-    return [a.format(out=out, dir=tmp_path, huge=huge) for a in argv], out
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(bytes(range(128, 256)))
+    return [a.format(out=out, dir=tmp_path, huge=huge, binary=binary) for a in argv], out
 
 
 @pytest.mark.parametrize("module, argv, needle", CASES, ids=[f"{m} {' '.join(a)}" for m, a, _ in CASES])

@@ -12,7 +12,6 @@ placement failed, 2 on bad arguments.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -108,7 +107,9 @@ def run(box_set: str = "env2r", n: int = 5, seed: int = 0, noise: str = "default
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m twin.demo", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m twin.demo", description=__doc__.splitlines()[0])
     ap.add_argument("--boxes", default="env2r", help="box set with a SKU catalogue (default: %(default)s)")
     ap.add_argument("--n", type=int, default=5, help="boxes to place (default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0)

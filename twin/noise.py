@@ -15,7 +15,6 @@ Holes are 0, as on the camera's 16-bit stream. Parameters and their sources live
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -23,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from agents.jsonfile import JsonFileError, read_json
 from twin.camera import Intrinsics
 
 NOISE_JSON = Path(__file__).resolve().parent.parent / "assets" / "d435i" / "noise.json"
@@ -118,15 +118,15 @@ def load_noise(name_or_path: str | Path | None) -> NoiseSpec | None:
         return None
     s = str(name_or_path)
     if s in PRESETS:
-        doc = json.loads(NOISE_JSON.read_text())
+        doc = read_json(NOISE_JSON)
         return NoiseSpec.from_dict(doc["presets"][s], name=s)
     p = Path(s)
     if not p.is_file():
         raise NoiseError(f"noise {s!r} is neither a preset {list(PRESETS)} nor an existing JSON file")
     try:
-        doc = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise NoiseError(f"noise file {s}: not valid JSON ({e.msg} at line {e.lineno}); fix the file or use a preset {list(PRESETS)}") from None
+        doc = read_json(p)
+    except JsonFileError as e:
+        raise NoiseError(f"noise file {s}: {e}; fix the file or use a preset {list(PRESETS)}") from None
     if not isinstance(doc, dict):
         raise NoiseError(f"noise file {s}: top level must be a JSON object")
     if doc.get("schema", SCHEMA) != SCHEMA:

@@ -23,7 +23,6 @@ shipped cell's camera mount.
 """
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import os
@@ -36,6 +35,7 @@ import mujoco
 import numpy as np
 from scipy import ndimage
 
+from agents.jsonfile import JsonFileError, read_json
 from twin.camera import DEPTH_CAMERA, CameraError, Intrinsics, camera_pose, site_pose
 from twin.heightmap import BIN_SITE, CellRule
 
@@ -190,11 +190,9 @@ def load_calibration(path: str | Path | None = None) -> Calibration:
     if not p.is_file():
         raise CalibrationError(f"calibration file {p} not found; pass an existing file or write one with `python -m calibration.run --out FILE`")
     try:
-        doc = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise CalibrationError(f"calibration file {p}: not valid JSON ({e.msg} at line {e.lineno})") from None
-    except UnicodeDecodeError:
-        raise CalibrationError(f"calibration file {p}: not a UTF-8 text file") from None
+        doc = read_json(p)
+    except JsonFileError as e:
+        raise CalibrationError(f"calibration file {p}: {e}; fix it or write one with `python -m calibration.run --out FILE`") from None
     return parse_calibration(doc, str(p), str(p))
 
 
@@ -483,7 +481,9 @@ def fill_holes(h: np.ndarray) -> np.ndarray:
 
 
 def _main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m twin.perception", description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(prog="python -m twin.perception", description=__doc__.splitlines()[0])
     ap.add_argument("--default-calibration", action="store_true",
                     help="write the calibration of the shipped cell (from its camera mount) to --out")
     ap.add_argument("--out", default=str(DEFAULT_CALIBRATION), help="output path (default: %(default)s)")

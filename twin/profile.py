@@ -15,11 +15,12 @@ a group whose values are zero draws nothing, so `ideal` leaves every other rando
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+
+from agents.jsonfile import JsonFileError, read_json
 
 PROFILES_JSON = Path(__file__).resolve().parent.parent / "assets" / "cell" / "profiles.json"
 SCHEMA = "boxtwin.cell_profile/1"
@@ -259,19 +260,16 @@ def load_profile(spec: str | CellProfile | None = "ideal") -> CellProfile:
         _CACHE[spec] = prof
         return prof
     if spec in PRESETS:
-        doc = json.loads(PROFILES_JSON.read_text())
+        doc = read_json(PROFILES_JSON)
         prof = profile_from_dict(doc["presets"][spec], spec, f"profile {spec!r}")
     else:
         p = Path(spec)
         if not p.suffix == ".json" and not p.exists():
             raise ProfileError(f"unknown profile {spec!r}; use one of {', '.join(PRESETS)} or a profile JSON file")
         try:
-            doc = json.loads(p.read_text())
-        except OSError as e:
-            raise ProfileError(f"profile file {spec}: cannot read it ({e.strerror}); use one of {', '.join(PRESETS)} "
-                               f"or an existing JSON file") from None
-        except json.JSONDecodeError as e:
-            raise ProfileError(f"profile file {spec}: not valid JSON (line {e.lineno}: {e.msg})") from None
+            doc = read_json(p)
+        except JsonFileError as e:
+            raise ProfileError(f"profile file {spec}: {e}; use one of {', '.join(PRESETS)} or a valid JSON file") from None
         if isinstance(doc, dict) and "presets" in doc:
             if doc.get("schema") != SCHEMA:
                 raise ProfileError(f"profile file {spec}: schema must be {SCHEMA!r}, got {doc.get('schema')!r}")

@@ -11,7 +11,6 @@ is what the height spread does to the maps the packer plans on. Prints SU per po
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -51,13 +50,14 @@ def play(policy, batch, box_set, rules, episode: int, seed: int, max_boxes: int,
 
 
 def main(argv=None) -> int:
+    from agents.cli import Parser
     from agents.engine import PackingBatch
     from eval import real_sim
     from eval.episodes import RealSimError, build_policy, make_setup
     from twin.heightmap import CellRule
     from twin.profile import load_profile
 
-    p = argparse.ArgumentParser(prog="python docs/tools/carton_heights_on_grid.py", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python docs/tools/carton_heights_on_grid.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", nargs="+", default=["heuristic", "h2rl", "ppo"])
     p.add_argument("--episodes", type=int, default=30)
     p.add_argument("--rules", default="literal")

@@ -8,7 +8,6 @@ and the outer size drawn for it (twin.profile: size tolerance and bulge), in mm.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -16,7 +15,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from agents.cli import Parser
+
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--episode", type=int, default=0, help="episode index under --seed (default 0)")
     ap.add_argument("--boxes", type=int, default=8, help="how many arrivals to print (default 8)")
     own, rest = ap.parse_known_args(argv)

@@ -8,13 +8,12 @@ Refuses files whose box set, rules, seed or episode lists differ (a paired diffe
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from agents.jsonfile import JsonFileError, read_json  # noqa: E402
 from agents.stats import paired_difference_interval  # noqa: E402
 
 SAME = ("boxes", "rules", "seed", "max_boxes")
@@ -75,15 +74,20 @@ def compare(a: dict, b: dict, policies: list[str]) -> list[str]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python docs/tools/paired_runs.py", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python docs/tools/paired_runs.py", description=__doc__.split("\n\n")[0])
     p.add_argument("a", type=Path)
     p.add_argument("b", type=Path)
     p.add_argument("--policy", nargs="+", default=None, help="default: the policies of A")
     args = p.parse_args(argv)
+    docs = []
     for f in (args.a, args.b):
-        if not f.is_file():
-            p.error(f"{f} not found: pass the --json files of two eval.real_sim runs")
-    a, b = (json.loads(f.read_text()) for f in (args.a, args.b))
+        try:
+            docs.append(read_json(f))
+        except JsonFileError as e:
+            p.error(f"{f}: {e}; pass the --json files of two eval.real_sim runs")
+    a, b = docs
     sweeps = ["rows" in d for d in (a, b)]
     if sweeps[0] != sweeps[1]:
         p.error("one file is a sweep and the other a run: pass two runs or two sweeps")

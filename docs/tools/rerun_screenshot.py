@@ -9,7 +9,6 @@ Serves the file with `rerun --serve-web` on loopback, opens the viewer in headle
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import signal
@@ -20,7 +19,9 @@ import urllib.request
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python docs/tools/rerun_screenshot.py", description=__doc__.split("\n\n")[0])
+    from agents.cli import Parser
+
+    p = Parser(prog="python docs/tools/rerun_screenshot.py", description=__doc__.split("\n\n")[0])
     p.add_argument("rrd")
     p.add_argument("out")
     p.add_argument("--chromium", default=shutil.which("chromium") or shutil.which("chromium-browser"))
