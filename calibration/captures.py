@@ -95,7 +95,9 @@ def load(path: str | Path, min_views: int = 10, min_poses: int = 10) -> Captures
         doc = read_json(m)
     except JsonFileError as e:
         raise CalibrationError(f"{m}: {e}; fix it as docs/twin.md describes") from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+    if not isinstance(doc, dict):
+        raise CalibrationError(f"{m}: not a JSON object; write one as docs/twin.md describes")
+    if doc.get("schema") != SCHEMA:
         raise CalibrationError(f"{m}: schema {doc.get('schema')!r}, expected {SCHEMA!r}")
     for key in ("intrinsics", "bin", "handeye"):
         if key not in doc:

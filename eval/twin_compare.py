@@ -49,8 +49,10 @@ def _load(spec: str) -> tuple[str, dict, str]:
         doc = read_json(p)
     except JsonFileError as e:
         raise CompareError(f"{path}: {e}; write it with `python -m eval.real_sim ... --json {path}`") from None
-    if not isinstance(doc, dict) or policy not in doc.get("episodes_detail", {}):
-        raise CompareError(f"{path}: no policy {policy!r}; it holds {', '.join(doc.get('episodes_detail', {})) or 'none'}")
+    if not isinstance(doc, dict) or not isinstance(doc.get("episodes_detail"), dict):
+        raise CompareError(f"{path}: not an eval.real_sim --json file; write it with `python -m eval.real_sim ... --json {path}`")
+    if policy not in doc["episodes_detail"]:
+        raise CompareError(f"{path}: no policy {policy!r}; it holds {', '.join(doc['episodes_detail']) or 'none'}")
     return path, doc, policy
 
 
