@@ -13,7 +13,8 @@ mean over seeds and episodes with a 95 % two-level bootstrap interval (`agents.s
 `--buffer K ...` adds H2RL with buffer control (agents.buffer) per seed; `--classic` picks the rule rows; the search
 is seeded with every row's own packing of each episode (every learned seed included), so it dominates them episode
 by episode, and the run fails if it ever does not. The JSON keeps every episode's score; `--markdown` re-renders a
-saved JSON without evaluating.
+saved JSON without evaluating; `--compare A.json B.json` sets two saved JSONs of the same episodes side by side
+(A - B per row label, paired over training seeds and episodes: e.g. two training recipes from the same seeds).
 """
 from __future__ import annotations
 
@@ -173,6 +174,44 @@ def markdown(doc: dict, summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+COMPARED = (("env", "su", "volume SU"), ("env", "compactness", "compactness SU"),
+            ("predicted", "su", "volume SU, predicted mask"))
+
+
+def compare(a: dict, b: dict) -> str:
+    """Markdown table of A - B for every learned row label that both saved eval.learners JSONs hold, the seeds paired
+    by training seed and the episodes by index (`agents.stats.paired_difference_interval`). ValueError (one line)
+    when the two were not evaluated on the same episodes or a shared label has other training seeds."""
+    from agents.stats import paired_difference_interval
+
+    differ = [k for k in ("env", "rules", "rotation", "episodes", "seed", "su_metric") if a.get(k) != b.get(k)]
+    if differ:
+        raise ValueError(f"the two JSONs differ in {', '.join(differ)}: compare runs evaluated on the same episodes")
+    labels = [k for k in a["learned"] if k in b["learned"]]
+    if not labels:
+        raise ValueError(f"no learned row in both (A: {', '.join(a['learned']) or 'none'}; B: "
+                         f"{', '.join(b['learned']) or 'none'}): compare JSONs with the same --run labels")
+    lines = [f"**{a['env']}, rules {a['rules']}**: A = {a.get('label') or 'A'}; B = {b.get('label') or 'B'}; "
+             f"greedy, {a['episodes']} episodes of seed {a['seed']}; A - B paired over training seeds and episodes "
+             f"[95 % bootstrap CI]", "",
+             "| row | metric | training seeds | A % | B % | A - B (points) | seed-episodes A > B / A < B |",
+             "|---|---|---|---:|---:|---:|---:|"]
+    for label in labels:
+        sa, sb = a["learned"][label], b["learned"][label]
+        seeds_a, seeds_b = [s["train_seed"] for s in sa], [s["train_seed"] for s in sb]
+        if seeds_a != seeds_b:
+            raise ValueError(f"row {label}: training seeds {seeds_a} in A, {seeds_b} in B; pairing needs the same seeds "
+                             f"in the same order")
+        for mode, metric, name in COMPARED:
+            xa, xb = [s[mode][metric] for s in sa], [s[mode][metric] for s in sb]
+            d = paired_difference_interval(xa, xb)
+            flat = [(x, y) for pa, pb in zip(xa, xb) for x, y in zip(pa, pb)]
+            mean = lambda xs: 100 * sum(sum(x) for x in xs) / sum(len(x) for x in xs)  # noqa: E731
+            lines.append(f"| {label} | {name} | {', '.join(map(str, seeds_a))} | {mean(xa):.2f} | {mean(xb):.2f} | "
+                         f"{d.fmt()} | {sum(x > y for x, y in flat)} / {sum(x < y for x, y in flat)} |")
+    return "\n".join(lines) + "\n"
+
+
 def parse_runs(p, values: list[str], labels: tuple[str, ...] | None = None) -> dict[str, list[Path]]:
     """`--run LABEL=DIR[,DIR...]` values -> {label: one path per training seed}; p.error (one line, exit 2) on a
     malformed value, a label outside `labels` (when given) or a path without a checkpoint."""
@@ -216,7 +255,24 @@ def main(argv=None) -> int:
     p.add_argument("--trace", type=output_path, default=None, metavar="PATH",
                    help="write one JSON line per episode of every learned and classic row: boxes and decisions (r, x, y, z)")
     p.add_argument("--markdown", default="", metavar="JSON", help="render a saved JSON and exit")
+    p.add_argument("--compare", nargs=2, default=None, metavar=("A", "B"),
+                   help="two saved JSONs of the same episodes: A - B per row label, paired over seeds, and exit")
     a = p.parse_args(argv)
+    if a.compare:
+        docs = []
+        for name, path in zip("AB", a.compare):
+            try:
+                doc = read_json(path)
+            except JsonFileError as e:
+                p.error(f"--compare {name} {path}: {e}; pass a JSON that --out wrote")
+            if not isinstance(doc, dict) or not isinstance(doc.get("learned"), dict):
+                p.error(f"--compare {name} {path}: not an eval.learners JSON (no learned rows); pass one that --out wrote")
+            docs.append(doc)
+        try:
+            print(compare(*docs), end="")
+        except (ValueError, KeyError) as e:
+            p.error(f"--compare: {e.args[0]}" if isinstance(e, ValueError) else f"--compare: a learned row lacks {e}; pass JSONs that --out wrote")
+        return 0
     from agents.procs import keep_freed_memory
 
     keep_freed_memory()  # nets evaluated batch after batch: keep their freed buffers (agents.procs)

@@ -106,6 +106,8 @@ CASES = [
     ("eval.arms", ["--arm", "a=agents/checkpoints/env2_student.pt@{binary}", "--out", "{dir}/a.json"], "not a UTF-8 text file"),
     ("eval.bench_train", ["--markdown", "{binary}"], "not a UTF-8 text file"),
     ("eval.learners", ["--markdown", "{binary}"], "not a UTF-8 text file"),
+    ("eval.learners", ["--compare", "/no/such/a.json", "/no/such/b.json"], "--compare A /no/such/a.json: not found"),
+    ("eval.learners", ["--compare", "{binary}", "{binary}"], "not a UTF-8 text file"),
     ("eval.twin_compare", ["--base", "{binary}:h2rl", "--seeds", "{binary}:h2rl", "{binary}:h2rl"], "not a UTF-8 text file"),
 ]
 

@@ -40,6 +40,38 @@ def test_claim_b_reads_steps_to_95_percent_of_ppo_final():
     assert "| H2RL | 3 |" in md and "(b): target 57.00 %" in md
 
 
+def _pair(a_su, b_su, seeds=(1, 2)):
+    """Two saved JSONs of the same episodes: per training seed, per-episode volume SU a_su / b_su."""
+    row = lambda su, s: {"train_seed": s, "env": {"su": su, "compactness": su}, "predicted": {"su": su, "compactness": su}}  # noqa: E731
+    doc = lambda su, label: {"env": "env2", "rules": "literal", "rotation": "on", "episodes": len(su), "seed": 0,  # noqa: E731
+                             "su_metric": "volume", "label": label, "learned": {"H2RL": [row(su, s) for s in seeds]}}
+    return doc(a_su, "recipe A"), doc(b_su, "recipe B")
+
+
+def test_compare_pairs_two_saved_runs_per_seed_and_episode(capsys, tmp_path):
+    import json
+
+    a, b = _pair([0.6, 0.5, 0.7, 0.4], [0.5, 0.5, 0.6, 0.3])  # A - B per episode: 0.1, 0, 0.1, 0.1 on both seeds
+    md = learners.compare(a, b)
+    assert "A = recipe A; B = recipe B" in md
+    assert "| H2RL | volume SU | 1, 2 | 55.00 | 47.50 | 7.50 [" in md and "| 6 / 0 |" in md
+    lo, hi = (float(x) for x in md.split("| H2RL | volume SU | 1, 2 | 55.00 | 47.50 | 7.50 [")[1].split("]")[0].split(", "))
+    assert 0 < lo <= 7.5 <= hi <= 10  # every difference is 0 or 10 points
+    b["learned"]["H2RL"][1]["train_seed"] = 3
+    with pytest.raises(ValueError, match=r"row H2RL: training seeds \[1, 2\] in A, \[1, 3\] in B"):
+        learners.compare(a, b)
+    c = dict(a, seed=5)
+    with pytest.raises(ValueError, match="differ in seed"):
+        learners.compare(a, c)
+    for name, doc in (("a", a), ("c", c)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(doc))
+    assert learners.main(["--compare", str(tmp_path / "a.json"), str(tmp_path / "a.json")]) == 0
+    assert "| 0.00 [0.00, 0.00] | 0 / 0 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        learners.main(["--compare", str(tmp_path / "a.json"), str(tmp_path / "c.json")])
+    assert e.value.code == 2 and capsys.readouterr().err.strip().endswith("differ in seed: compare runs evaluated on the same episodes")
+
+
 def test_docs_results_page_is_what_the_json_gives():
     """The page renders each learners JSON's stored summary; that summary is what summarise computes (checked on
     one file: the bootstraps take seconds per file)."""
