@@ -223,23 +223,31 @@ def evaluate_su(agent, box_set, episodes: int, seed: int, rules=None) -> list[fl
 
 
 @torch.no_grad()
-def feasibility_quality(agent: LearnedAgent, env, episodes: int, seed: int, rules=None) -> dict:
-    """Precision / recall of the feasibility head on infeasible actions, over states of greedy episodes."""
+def greedy_states(agent: LearnedAgent, env, episodes: int, seed: int, rules=None):
+    """Yield (heightmaps, boxes, env mask) of the live episodes at every step of the agent's greedy episodes
+    0..episodes-1 of `seed` (env mask), each step before the agent acts."""
     from agents.engine import PackingBatch
     from agents.grid import GridRules
 
     eng = PackingBatch(env, episodes, seed=seed, rules=rules or GridRules())
     eng.reset()
     alive = torch.ones(episodes, dtype=torch.bool)
-    tp = pred = true = 0
     while alive.any():
         idx = alive.nonzero(as_tuple=True)[0]
-        p_inf = agent.feasibility(eng.heightmap[idx], eng.box[idx]) <= 0.5
-        t_inf = ~eng.mask[idx].flatten(1)
+        yield eng.heightmap[idx], eng.box[idx], eng.mask[idx]
+        alive &= ~eng.step(agent.act(eng.heightmap, eng.box, eng.mask)).terminated
+
+
+@torch.no_grad()
+def feasibility_quality(agent: LearnedAgent, env, episodes: int, seed: int, rules=None) -> dict:
+    """Precision / recall of the feasibility head on infeasible actions, over states of greedy episodes."""
+    tp = pred = true = 0
+    for hm, box, mask in greedy_states(agent, env, episodes, seed, rules):
+        p_inf = agent.feasibility(hm, box) <= 0.5
+        t_inf = ~mask.flatten(1)
         tp += int((p_inf & t_inf).sum())
         pred += int(p_inf.sum())
         true += int(t_inf.sum())
-        alive &= ~eng.step(agent.act(eng.heightmap, eng.box, eng.mask)).terminated
     return {"precision_infeasible": tp / max(pred, 1), "recall_infeasible": tp / max(true, 1)}
 
 

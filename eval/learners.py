@@ -196,6 +196,9 @@ def compare(a: dict, b: dict) -> str:
              f"[95 % bootstrap CI]", "",
              "| row | metric | training seeds | A % | B % | A - B (points) | seed-episodes A > B / A < B |",
              "|---|---|---|---:|---:|---:|---:|"]
+    def mean(per_seed) -> float:  # over seeds and episodes, in %
+        return 100 * sum(sum(x) for x in per_seed) / sum(len(x) for x in per_seed)
+
     for label in labels:
         sa, sb = a["learned"][label], b["learned"][label]
         seeds_a, seeds_b = [s["train_seed"] for s in sa], [s["train_seed"] for s in sb]
@@ -206,7 +209,6 @@ def compare(a: dict, b: dict) -> str:
             xa, xb = [s[mode][metric] for s in sa], [s[mode][metric] for s in sb]
             d = paired_difference_interval(xa, xb)
             flat = [(x, y) for pa, pb in zip(xa, xb) for x, y in zip(pa, pb)]
-            mean = lambda xs: 100 * sum(sum(x) for x in xs) / sum(len(x) for x in xs)  # noqa: E731
             lines.append(f"| {label} | {name} | {', '.join(map(str, seeds_a))} | {mean(xa):.2f} | {mean(xb):.2f} | "
                          f"{d.fmt()} | {sum(x > y for x, y in flat)} / {sum(x < y for x, y in flat)} |")
     return "\n".join(lines) + "\n"
@@ -270,8 +272,10 @@ def main(argv=None) -> int:
             docs.append(doc)
         try:
             print(compare(*docs), end="")
-        except (ValueError, KeyError) as e:
-            p.error(f"--compare: {e.args[0]}" if isinstance(e, ValueError) else f"--compare: a learned row lacks {e}; pass JSONs that --out wrote")
+        except ValueError as e:
+            p.error(f"--compare: {e}")
+        except KeyError as e:
+            p.error(f"--compare: a learned row lacks {e}; pass JSONs that --out wrote")
         return 0
     from agents.procs import keep_freed_memory
 

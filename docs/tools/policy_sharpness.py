@@ -22,28 +22,20 @@ def sharpness(path: str, env: str, rules: str, episodes: int, seed_: int) -> dic
     """Means over every visited state of the episodes: entropy, greedy probability, infeasible mass."""
     from agents.boxes import load_box_set
     from agents.checkpoint import load_checkpoint
-    from agents.engine import PackingBatch
-    from agents.learned import LearnedAgent, run_checkpoint
+    from agents.learned import LearnedAgent, greedy_states, run_checkpoint
     from agents.policy import get_ruleset
 
     agent = LearnedAgent(load_checkpoint(run_checkpoint(path)))
-    eng = PackingBatch(load_box_set(env), episodes, seed=seed_, rules=get_ruleset(rules).rules)
-    eng.reset()
-    alive = torch.ones(episodes, dtype=torch.bool)
     ent = top = inf = 0.0
     states = 0
-    while alive.any():
-        idx = alive.nonzero(as_tuple=True)[0]
-        hm, box, mask = eng.heightmap[idx], eng.box[idx], eng.mask[idx]
+    for hm, box, mask in greedy_states(agent, load_box_set(env), episodes, seed_, get_ruleset(rules).rules):
         logits, _ = agent.actor(hm, box)
-        allowed = agent.allowed(hm, box, mask)
-        logp = torch.log_softmax(logits.masked_fill(~allowed, float("-inf")), 1)
+        logp = torch.log_softmax(logits.masked_fill(~agent.allowed(hm, box, mask), float("-inf")), 1)
         p = logp.exp()
         ent += float(-(p * logp.nan_to_num(neginf=0.0)).sum(1).sum())
         top += float(p.max(1).values.sum())
         inf += float((torch.softmax(logits, 1) * (~mask.flatten(1)).float()).sum(1).sum())
-        states += len(idx)
-        alive &= ~eng.step(agent.act(eng.heightmap, eng.box, eng.mask)).terminated
+        states += len(hm)
     return {"entropy": ent / states, "greedy_p": top / states, "infeasible_mass": inf / states, "states": states}
 
 
