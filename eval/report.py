@@ -13,6 +13,7 @@ set beside ours on the same rule set.
 """
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -62,6 +63,34 @@ def _motion(doc: dict) -> str:
     """The heading's words for a run's --motion values (none: the empty string)."""
     m = doc.get("motion") or {}
     return (", motion " + " ".join(f"{k}={v:g}" for k, v in m.items())) if m else ""
+
+
+@functools.cache
+def _digest(path: Path) -> str:
+    from agents.checkpoint import checkpoint_digest
+
+    return checkpoint_digest(path)
+
+
+def _agents_line(doc: dict) -> list[str]:
+    """A twin result's learned agents: checkpoint, steps and recorded digest, and whether the file at that path now
+    holds other weights (a shipped path is replaced when new agents ship)."""
+    root = Path(__file__).resolve().parent.parent
+    parts = []
+    for name, a in (doc.get("agents") or {}).items():
+        ck = a.get("checkpoint")
+        if not ck:
+            continue
+        rel = ck[ck.index("agents/"):] if "agents/" in ck else ck  # recorded absolute on the machine that ran it
+        words = [f"{a['step']} steps" if a.get("step") is not None else None]
+        if a.get("sha256"):
+            now = root / rel
+            same = now.is_file() and _digest(now) == a["sha256"]
+            words.append(f"sha256 {a['sha256']}" + ("" if same else ", not the file at that path now"))
+        else:
+            words.append("weights not recorded")
+        parts.append(f"{name} `{rel}` ({', '.join(w for w in words if w)})")
+    return [f"Learned agents: {'; '.join(parts)}.", ""] if parts else []
 
 
 def _load(path: Path) -> dict:
@@ -229,7 +258,7 @@ def render(results: Path = RESULTS) -> str:
         extra += f", region anchor {doc['region_mm']:g} mm" if doc.get("region_mm") else ""
         extra += _motion(doc)
         out += [f"## The main job in the twin: {doc['boxes']}, rules {doc['rules']}{extra}", "", f"`{doc['command']}`", "",
-                "```", format_table(doc), "```", ""]
+                *_agents_line(doc), "```", format_table(doc), "```", ""]
     bench = [_load(f) for f in sorted(results.glob("bench_perception_*.json"))]
     if bench:
         out += ["## Perception on noisy depth: one frame or several fused", "",
@@ -261,7 +290,7 @@ def render(results: Path = RESULTS) -> str:
                 + (f", rules {doc['rules']}" if doc.get("rules", "literal") != "literal" else ""),
                 "", f"`{doc['command']}`", "", f"{doc['boxes']}, rules {doc['rules']}, noise {doc['noise']}, seed {doc['seed']}, "
                 f"{doc['episodes']} episodes per point and policy; `bin fits` = episodes in which the rim tracker re-aimed "
-                "perception.", "", "```", sweep_table(doc), "```", ""]
+                "perception.", "", *_agents_line(doc), "```", sweep_table(doc), "```", ""]
         if doc["sweep"] == "profile":
             out += profile_loss_table(doc)
     from agents.perturb import CLASSES, DEFAULT_FILE, LEVELS

@@ -19,3 +19,15 @@ def test_motion_values_name_their_sections(tmp_path):
                      "## The main job in the twin: env2r, rules literal, motion nudge_margin=1 max_nudges=2",
                      "## Robustness sweep of the main job: noise, rim tracking off, 5 frames fused, opening on, plan anchor "
                      "4.9 mm, motion wall_guard_speed=0.15, profile real"]
+
+
+def test_a_result_says_when_its_agent_is_not_the_file_shipped_now(tmp_path):
+    run = json.loads((RESULTS / "real_sim_env2r-ideal-plain.json").read_text())
+    shipped = "agents/checkpoints/env2_student.pt"
+    now = report._digest(Path(__file__).resolve().parents[2] / shipped)
+    for name, digest in (("real_sim_now.json", now), ("real_sim_before.json", "0123456789abcdef")):
+        agents = {"h2rl": {"checkpoint": f"/elsewhere/{shipped}", "sha256": digest, "step": 5}}
+        (tmp_path / name).write_text(json.dumps({**run, "agents": agents}))
+    lines = [line for line in report.render(tmp_path).splitlines() if line.startswith("Learned agents:")]
+    assert lines == [f"Learned agents: h2rl `{shipped}` (5 steps, sha256 0123456789abcdef, not the file at that path now).",
+                     f"Learned agents: h2rl `{shipped}` (5 steps, sha256 {now})."]
