@@ -196,6 +196,7 @@ def compare(a: dict, b: dict) -> str:
              f"[95 % bootstrap CI]", "",
              "| row | metric | training seeds | A % | B % | A - B (points) | seed-episodes A > B / A < B |",
              "|---|---|---|---:|---:|---:|---:|"]
+
     def mean(per_seed) -> float:  # over seeds and episodes, in %
         return 100 * sum(sum(x) for x in per_seed) / sum(len(x) for x in per_seed)
 

@@ -75,7 +75,6 @@ def _digest(path: Path) -> str:
 def _agents_line(doc: dict) -> list[str]:
     """A twin result's learned agents: checkpoint, steps and recorded digest, and whether the file at that path now
     holds other weights (a shipped path is replaced when new agents ship)."""
-    root = Path(__file__).resolve().parent.parent
     parts = []
     for name, a in (doc.get("agents") or {}).items():
         ck = a.get("checkpoint")
@@ -84,7 +83,7 @@ def _agents_line(doc: dict) -> list[str]:
         rel = ck[ck.index("agents/"):] if "agents/" in ck else ck  # recorded absolute on the machine that ran it
         words = [f"{a['step']} steps" if a.get("step") is not None else None]
         if a.get("sha256"):
-            now = root / rel
+            now = ROOT / rel
             same = now.is_file() and _digest(now) == a["sha256"]
             words.append(f"sha256 {a['sha256']}" + ("" if same else ", not the file at that path now"))
         else:
