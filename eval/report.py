@@ -72,6 +72,21 @@ def _digest(path: Path) -> str:
     return checkpoint_digest(path)
 
 
+def _repo_path(recorded: str) -> str:
+    """A checkpoint path as a result JSON records it (absolute on the machine that ran it), relative to the repository:
+    relative to this checkout where it lies inside it, else from its last `agents` directory on (a clone elsewhere);
+    a path outside any `agents` directory (a run's own checkpoint) stays as recorded."""
+    p = Path(recorded)
+    if not p.is_absolute():
+        return recorded
+    try:
+        return p.relative_to(ROOT).as_posix()
+    except ValueError:
+        pass
+    hits = [i for i, part in enumerate(p.parts) if part == "agents"]
+    return Path(*p.parts[hits[-1]:]).as_posix() if hits else recorded
+
+
 def _agents_line(doc: dict) -> list[str]:
     """A twin result's learned agents: checkpoint, steps and recorded digest, and whether the file at that path now
     holds other weights (a shipped path is replaced when new agents ship)."""
@@ -80,7 +95,7 @@ def _agents_line(doc: dict) -> list[str]:
         ck = a.get("checkpoint")
         if not ck:
             continue
-        rel = ck[ck.index("agents/"):] if "agents/" in ck else ck  # recorded absolute on the machine that ran it
+        rel = _repo_path(ck)
         words = [f"{a['step']} steps" if a.get("step") is not None else None]
         if a.get("sha256"):
             now = ROOT / rel

@@ -26,8 +26,15 @@ def test_a_result_says_when_its_agent_is_not_the_file_shipped_now(tmp_path):
     shipped = "agents/checkpoints/env2_student.pt"
     now = report._digest(Path(__file__).resolve().parents[2] / shipped)
     for name, digest in (("real_sim_now.json", now), ("real_sim_before.json", "0123456789abcdef")):
-        agents = {"h2rl": {"checkpoint": f"/elsewhere/{shipped}", "sha256": digest, "step": 5}}
+        agents = {"h2rl": {"checkpoint": f"/home/agents/clone/{shipped}", "sha256": digest, "step": 5}}
         (tmp_path / name).write_text(json.dumps({**run, "agents": agents}))
     lines = [line for line in report.render(tmp_path).splitlines() if line.startswith("Learned agents:")]
     assert lines == [f"Learned agents: h2rl `{shipped}` (5 steps, sha256 0123456789abcdef, not the file at that path now).",
                      f"Learned agents: h2rl `{shipped}` (5 steps, sha256 {now})."]
+
+
+def test_a_recorded_checkpoint_path_maps_into_the_repository():
+    assert report._repo_path(str(report.ROOT / "agents/checkpoints/env2_ppo.pt")) == "agents/checkpoints/env2_ppo.pt"
+    assert report._repo_path("/srv/agents/x/agents/checkpoints/seeds/a/checkpoint.pt") == "agents/checkpoints/seeds/a/checkpoint.pt"
+    assert report._repo_path("/tmp/runs/p_s1/checkpoint.pt") == "/tmp/runs/p_s1/checkpoint.pt"
+    assert report._repo_path("agents/checkpoints/env2_student.pt") == "agents/checkpoints/env2_student.pt"
