@@ -29,7 +29,6 @@ import os
 import random
 import shutil
 import signal
-import subprocess
 import sys
 import time
 import warnings
@@ -46,6 +45,7 @@ from torchrl.modules import MaskedCategorical
 from agents.atomic import atomic_save
 from agents.checkpoint import CKPT_FORMAT, CheckpointError, load_checkpoint
 from agents.nets import ActorNet, CriticNet, net_config
+from agents.provenance import git_commit
 
 ALGOS = ("teacher", "student", "ppo")
 LR_SCHEDULES = ("constant", "linear")
@@ -361,14 +361,6 @@ def make_nets(args: Args, bin_size):
 
 
 # ---------------------------------------------------------------- checkpoints
-def git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
-    except Exception:
-        return "unknown"
-
-
 def _continue_from(init: dict, path: Path, args: Args, run_dir: Path) -> Path | None:
     """Check that an --init-continue checkpoint is the same training (algo, env, rules) and not the run folder itself;
     return the logs/ folder beside it, if there is one."""

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from agents.boxes import BoxSet, BoxSetError, load_box_set
+from agents import provenance
 from agents.checkpoint import checkpoint_digest
 from agents.jsonfile import JsonFileError, read_json
 from agents.plugin import PluginError, is_plugin
@@ -791,13 +792,8 @@ def load_partial(path: str, doc: dict) -> dict[str, list[EpisodeResult]]:
 
 
 def git_commit() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """The checkout's abbreviated HEAD commit, as the twin's result JSONs record it."""
+    return provenance.git_commit(short=True)
 
 
 # ---------------------------------------------------------------------------- CLI

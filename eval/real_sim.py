@@ -38,6 +38,7 @@ from agents.ray_backend import RayBackendError
 from agents.cli import Parser, device, on_off, output_dir, output_path, progress, seed
 from agents.learned import MASK_MODES
 from agents.policy import LEARNED_POLICIES, POLICIES, RULESETS
+from agents.provenance import platform_info
 from eval.episodes import (COLUMNS, DEFAULT_EPISODES, DEFAULT_MAX_BOXES, DEFAULT_POLICIES, DEFAULT_RRD, DIGITS, FATAL,
                            PAPER_ENV2R, RESUME_KEYS, EpisodeResult, RealSimError, Recorder, Setup, StepRecord, Tape,
                            add_grid_episode, blueprint, build_policy, check_policies, episode_from_dict, episode_job,
@@ -147,7 +148,7 @@ def _header(args, setup) -> dict:
     """The run's JSON document before any episode: its command and settings (RESUME_KEYS among them)."""
     rrd = DEFAULT_RRD if args.rrd is None else (None if str(args.rrd) == "none" else str(args.rrd))
     return {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
-            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
+            "platform": platform_info(), "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "support": setup.ruleset.rules.support,
             "rotation": "on" if setup.ruleset.rules.rotation else "off",
             "seed": setup.seed, "episodes": args.episodes, "noise": setup.noise_name,
             "calibration": setup.calibration.path, "calibration_error": setup.calibration_error, "max_boxes": setup.max_boxes, "buffer": setup.buffer,

@@ -28,6 +28,7 @@ from eval.parallel import job_stream
 from agents.atomic import atomic_json
 from agents.cli import progress
 from agents.policy import LEARNED_POLICIES
+from agents.provenance import platform_info
 from eval.episodes import (RealSimError, episode_job, git_commit, grid_reference, make_setup, read_resume, resolve_policies,
                            summarise, worker_env)
 
@@ -104,7 +105,8 @@ def sweep(args, out_json: Path | None = None) -> dict:
     pts = points(kind)
     setup = make_setup(args)
     cache: dict = {}
-    doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(), "sweep": kind,
+    doc = {"command": "python -m eval.real_sim " + " ".join(getattr(args, "argv", []) or []), "git_commit": git_commit(),
+           "platform": platform_info(), "sweep": kind,
            "boxes": setup.grid_set.name, "rules": setup.ruleset.name, "seed": setup.seed, "episodes": args.episodes,
            "noise": setup.noise_name, "calibration": setup.calibration.path, "max_boxes": setup.max_boxes,
            "profile": setup.profile.name, "policies": {}, "rows": []}

@@ -67,6 +67,8 @@ def test_whole_path_end_to_end(short_run, ppo_checkpoint):
         assert all(st["pos_err_mm"] < 5.0 and st["hm_within1"] > 0.9 for st in placed)
         assert s["wall_per_box_s"] > 0
     assert doc["agents"]["ppo"]["checkpoint"].endswith("checkpoint.pt")
+    import mujoco  # the machine is recorded: runs of one command that differ can be traced to it
+    assert doc["platform"]["packages"]["mujoco"] == mujoco.__version__ and doc["platform"]["cpu_count"] >= 1
 
 
 def test_rrd_holds_expected_entities(short_run):
@@ -320,6 +322,7 @@ def test_noise_sweep_writes_table_and_png(tmp_path, capsys):
     assert real_sim.main(argv) == 0
     doc = json.loads((tmp_path / "real_sweep_noise.json").read_text())
     assert [r["point"] for r in doc["rows"]] == ["none", "default", "high"]
+    assert doc["platform"]["packages"]["torch"] == torch.__version__
     assert (tmp_path / "real_sweep_noise.png").stat().st_size > 10_000
     out = capsys.readouterr().out
     for r in doc["rows"]:
