@@ -25,6 +25,8 @@ from pathlib import Path
 
 import torch
 
+from agents.provenance import cpu_flags
+
 MODES = ("auto", "cpp", "torch")
 SOURCE = Path(__file__).with_name("grid_mask.cpp")
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
@@ -54,15 +56,8 @@ def compiler() -> list[str]:
 def _build_key() -> str:
     """Key of one build: the source, the compiler and flags, and the CPU's feature flags (the build uses
     -march=native), so a cache shared by machines never loads another's library."""
-    flags = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                flags = line
-                break
-    except OSError:
-        pass
-    key = "|".join([SOURCE.read_bytes().hex(), " ".join(compiler()), " ".join(FLAGS), flags, platform.machine()])
+    key = "|".join([SOURCE.read_bytes().hex(), " ".join(compiler()), " ".join(FLAGS), " ".join(cpu_flags()),
+                    platform.machine()])
     return hashlib.sha1(key.encode()).hexdigest()[:12]
 
 

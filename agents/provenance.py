@@ -24,27 +24,31 @@ def git_commit(short: bool = False) -> str:
         return "unknown"
 
 
-def cpu_model() -> str:
-    """The CPU's model name as the OS reports it (Linux: /proc/cpuinfo), else platform.processor()."""
+def _cpuinfo(key: str) -> str | None:
+    """The value of the first `key` line of /proc/cpuinfo (Linux), or None where there is none."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith(key):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine() or "unknown"
+    return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name as the OS reports it (Linux: /proc/cpuinfo), else platform.processor()."""
+    return _cpuinfo("model name") or platform.processor() or platform.machine() or "unknown"
+
+
+def cpu_flags() -> list[str]:
+    """The CPU's feature flags as the OS lists them (Linux: /proc/cpuinfo); empty elsewhere."""
+    return (_cpuinfo("flags") or "").split()
 
 
 def cpu_simd() -> list[str]:
     """The CPU's vector-instruction flags (AVX family, FMA, SSE4), which decide the libraries' floating-point code
     paths; empty where the OS does not list flags (not Linux)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return sorted(f for f in line.split(":", 1)[1].split() if f.startswith(("avx", "fma", "sse4")))
-    except OSError:
-        pass
-    return []
+    return sorted(f for f in cpu_flags() if f.startswith(("avx", "fma", "sse4")))
 
 
 def platform_info() -> dict:

@@ -45,7 +45,7 @@ from torchrl.modules import MaskedCategorical
 from agents.atomic import atomic_save
 from agents.checkpoint import CKPT_FORMAT, CheckpointError, load_checkpoint
 from agents.nets import ActorNet, CriticNet, net_config
-from agents.provenance import git_commit
+from agents.provenance import cpu_flags, git_commit
 
 ALGOS = ("teacher", "student", "ppo")
 LR_SCHEDULES = ("constant", "linear")
@@ -264,10 +264,7 @@ def _run_dir(value: str) -> str:
 def cpu_has_bf16() -> bool:
     """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX); elsewhere bf16 autocast is emulated and slower
     than fp32 (eval.bench_train: `--bf16` against `--no-bf16`)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
+    flags = cpu_flags()
     return any(f in flags for f in ("avx512_bf16", "amx_bf16"))
 
 
